@@ -1,0 +1,13 @@
+// telehaptic._core: the Python face of the C++ core. One bind_<concept>.cpp per header.
+#include <pybind11/pybind11.h>
+
+namespace py = pybind11;
+
+namespace telehaptic::bindings {
+void bind_hunt_crossley(py::module_& m);
+}  // namespace telehaptic::bindings
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "telehaptic C++/Eigen core: real-time loops, estimators, device models";
+  telehaptic::bindings::bind_hunt_crossley(m);
+}

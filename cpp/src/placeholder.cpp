@@ -1,0 +1,1 @@
+namespace telehaptic { int placeholder() { return 0; } }

@@ -1,0 +1,3 @@
+from telehaptic.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,67 @@
+"""The one entry point: `telehaptic <command>`.
+
+Commands live in their own modules; each contributes `add_arguments(parser)` and
+`main(args) -> int`, and is registered in the tables below.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# command -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "estimate": ("telehaptic.estimate", "run the Hunt-Crossley stiffness estimator demo"),
+}
+
+# `telehaptic sim DEVICE`: device -> (module with add_arguments/main, one-line help)
+SIM_DEVICES: dict[str, tuple[str, str]] = {}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="telehaptic",
+        description="Haptic teleoperation: vision-guided arm teleoperation (SideWinder FF2, "
+        "Pioneer 3-AT + arm) and stiffness-identifiable grasp teleoperation (Falcon, "
+        "BarrettHand), on hardware or on the built-in emulators.",
+    )
+    parser.add_argument("--version", action="version", version=_version())
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module_name, help_text) in COMMANDS.items():
+        sub = commands.add_parser(name, help=help_text, description=help_text)
+        module = importlib.import_module(module_name)
+        module.add_arguments(sub)
+        sub.set_defaults(handler=module.main)
+    if SIM_DEVICES:
+        sim = commands.add_parser(
+            "sim", help="serve one device emulator standalone (pty or TCP) until signalled",
+            description="Serve one device emulator standalone, so that drivers and other "
+            "programs can talk to it as to the real device. Runs until SIGINT/SIGTERM.",
+        )
+        devices = sim.add_subparsers(dest="device", metavar="DEVICE", required=True)
+        for name, (module_name, help_text) in SIM_DEVICES.items():
+            sub = devices.add_parser(name, help=help_text, description=help_text)
+            module = importlib.import_module(module_name)
+            module.add_arguments(sub)
+            sub.set_defaults(handler=module.main)
+    return parser
+
+
+def _version() -> str:
+    from telehaptic import __version__
+
+    return f"telehaptic {__version__}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
