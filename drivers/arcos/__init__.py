@@ -1,0 +1,1 @@
+"""Pioneer 3-AT and Pioneer Arm over ARCOS (package being built)."""
