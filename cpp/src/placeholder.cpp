@@ -1,1 +1,0 @@
-namespace telehaptic { int placeholder() { return 0; } }
