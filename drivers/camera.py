@@ -1,0 +1,259 @@
+"""The gripper camera: OpenCV capture of a V4L2 device, and a synthetic camera for simulation.
+
+The seed's camera is a small USB webcam on the gripper: 320x240 at about 30 fps, a 54 degree
+diagonal field of view, focus 5 cm to infinity. `PinholeIntrinsics.from_diagonal_fov` turns those
+figures into a focal length in pixels; a chessboard calibration (telehaptic.guidance.calibration)
+gives a better one.
+
+Frames are BGR uint8 arrays of shape (height, width, 3), as OpenCV delivers them.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+SEED_WIDTH_PX = 320
+SEED_HEIGHT_PX = 240
+SEED_RATE_HZ = 30.0
+SEED_DIAGONAL_FOV_DEG = 54.0
+
+
+class CameraError(RuntimeError):
+    """A camera could not be opened, configured or read; the message names what failed."""
+
+
+@dataclass(frozen=True)
+class PinholeIntrinsics:
+    """Pinhole model in OpenCV's convention: pixel centres at integer coordinates.
+
+    u = fx * X / Z + cx, v = fy * Y / Z + cy with the camera frame x right, y down, z forward.
+    """
+
+    width_px: int
+    height_px: int
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+
+    def __post_init__(self) -> None:
+        if self.width_px <= 0 or self.height_px <= 0:
+            raise ValueError(
+                f"image size must be positive, got {self.width_px}x{self.height_px} px"
+            )
+        if not (self.fx_px > 0 and self.fy_px > 0):
+            raise ValueError(f"focal lengths must be positive, got fx={self.fx_px} fy={self.fy_px}")
+
+    @classmethod
+    def from_diagonal_fov(
+        cls, width_px: int, height_px: int, diagonal_fov_deg: float
+    ) -> PinholeIntrinsics:
+        """Square pixels, principal point at the image centre, focal length from diagonal FOV."""
+        if not 0.0 < diagonal_fov_deg < 180.0:
+            raise ValueError(
+                f"diagonal field of view must be in (0, 180) deg, got {diagonal_fov_deg}"
+            )
+        half_diagonal_px = 0.5 * math.hypot(width_px, height_px)
+        focal_px = half_diagonal_px / math.tan(math.radians(diagonal_fov_deg) / 2.0)
+        return cls(
+            width_px=width_px,
+            height_px=height_px,
+            fx_px=focal_px,
+            fy_px=focal_px,
+            cx_px=(width_px - 1) / 2.0,
+            cy_px=(height_px - 1) / 2.0,
+        )
+
+    @classmethod
+    def seed(cls) -> PinholeIntrinsics:
+        return cls.from_diagonal_fov(SEED_WIDTH_PX, SEED_HEIGHT_PX, SEED_DIAGONAL_FOV_DEG)
+
+    @property
+    def focal_px(self) -> float:
+        """Mean focal length, the one to use for size <-> distance."""
+        return 0.5 * (self.fx_px + self.fy_px)
+
+    @property
+    def centre_px(self) -> tuple[float, float]:
+        return (self.cx_px, self.cy_px)
+
+    def matrix(self) -> np.ndarray:
+        return np.array(
+            [[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]]
+        )
+
+    def scaled(self, width_px: int, height_px: int) -> PinholeIntrinsics:
+        """The same lens at another resolution (same field of view)."""
+        sx = width_px / self.width_px
+        sy = height_px / self.height_px
+        return PinholeIntrinsics(
+            width_px=width_px,
+            height_px=height_px,
+            fx_px=self.fx_px * sx,
+            fy_px=self.fy_px * sy,
+            cx_px=(self.cx_px + 0.5) * sx - 0.5,
+            cy_px=(self.cy_px + 0.5) * sy - 0.5,
+        )
+
+
+@dataclass(frozen=True)
+class Frame:
+    image: np.ndarray  # BGR uint8, (height, width, 3)
+    timestamp_s: float
+    sequence: int
+
+
+def _check_mode(width_px: int, height_px: int, rate_hz: float) -> None:
+    if width_px <= 0 or height_px <= 0:
+        raise CameraError(f"camera resolution must be positive, got {width_px}x{height_px}")
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise CameraError(f"camera frame rate must be a positive number of Hz, got {rate_hz}")
+
+
+def _check_image(image: object, width_px: int, height_px: int, source: str) -> np.ndarray:
+    if not isinstance(image, np.ndarray):
+        raise CameraError(f"{source} returned {type(image).__name__}, expected a numpy image")
+    if image.dtype != np.uint8:
+        raise CameraError(f"{source} returned dtype {image.dtype}, expected uint8")
+    if image.shape != (height_px, width_px, 3):
+        raise CameraError(
+            f"{source} returned an image of shape {image.shape}, expected "
+            f"({height_px}, {width_px}, 3) for the configured {width_px}x{height_px} BGR mode"
+        )
+    return image
+
+
+def v4l2_index(device: str | int) -> int:
+    """`/dev/videoN`, `videoN` or N -> N (OpenCV's V4L2 backend opens by index)."""
+    if isinstance(device, int):
+        if device < 0:
+            raise CameraError(f"camera index must be >= 0, got {device}")
+        return device
+    match = re.fullmatch(r"(?:/dev/)?video(\d+)|(\d+)", device.strip())
+    if match is None:
+        raise CameraError(f"not a V4L2 camera device: {device!r} (expected /dev/videoN or N)")
+    return int(match.group(1) or match.group(2))
+
+
+class OpenCVCamera:
+    """A V4L2 camera (or, with backend='any', a video file) read through OpenCV.
+
+    The requested resolution is enforced: a device that silently delivers another size is an
+    error, because the guidance law's pixel geometry and the calibration depend on it.
+    """
+
+    def __init__(
+        self,
+        device: str | int = "/dev/video0",
+        width_px: int = SEED_WIDTH_PX,
+        height_px: int = SEED_HEIGHT_PX,
+        rate_hz: float = SEED_RATE_HZ,
+        backend: str = "v4l2",
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        import cv2
+
+        _check_mode(width_px, height_px, rate_hz)
+        self.width_px = width_px
+        self.height_px = height_px
+        self.rate_hz = rate_hz
+        self._clock = clock
+        self._sequence = 0
+        if backend == "v4l2":
+            self._name = f"/dev/video{v4l2_index(device)}"
+            capture = cv2.VideoCapture(v4l2_index(device), cv2.CAP_V4L2)
+        elif backend == "any":
+            self._name = str(device)
+            capture = cv2.VideoCapture(device, cv2.CAP_ANY)
+        else:
+            raise CameraError(f"unknown camera backend {backend!r} (expected 'v4l2' or 'any')")
+        if not capture.isOpened():
+            capture.release()
+            raise CameraError(f"cannot open camera {self._name} (backend {backend})")
+        if backend == "v4l2":
+            # MJPG lets cheap UVC webcams reach their full frame rate over USB 2.
+            capture.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*"MJPG"))
+            capture.set(cv2.CAP_PROP_FRAME_WIDTH, width_px)
+            capture.set(cv2.CAP_PROP_FRAME_HEIGHT, height_px)
+            capture.set(cv2.CAP_PROP_FPS, rate_hz)
+            capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)  # newest frame, not a stale queue
+        self._capture = capture
+
+    def read(self) -> Frame:
+        if self._capture is None:
+            raise CameraError(f"camera {self._name} is closed")
+        ok, image = self._capture.read()
+        if not ok or image is None:
+            raise CameraError(
+                f"camera {self._name} delivered no frame (unplugged or end of stream)"
+            )
+        image = _check_image(image, self.width_px, self.height_px, f"camera {self._name}")
+        frame = Frame(image=image, timestamp_s=self._clock(), sequence=self._sequence)
+        self._sequence += 1
+        return frame
+
+    def close(self) -> None:
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+
+    def __enter__(self) -> OpenCVCamera:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class SyntheticCamera:
+    """A camera whose images come from a frame source (e.g. the simulated scene renderer).
+
+    Timestamps follow the nominal frame period, so simulations are deterministic.
+    """
+
+    def __init__(
+        self,
+        frame_source: Callable[[], np.ndarray],
+        width_px: int = SEED_WIDTH_PX,
+        height_px: int = SEED_HEIGHT_PX,
+        rate_hz: float = SEED_RATE_HZ,
+        start_time_s: float = 0.0,
+    ) -> None:
+        _check_mode(width_px, height_px, rate_hz)
+        self.width_px = width_px
+        self.height_px = height_px
+        self.rate_hz = rate_hz
+        self._source = frame_source
+        self._start_time_s = start_time_s
+        self._sequence = 0
+        self._closed = False
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def read(self) -> Frame:
+        if self._closed:
+            raise CameraError("synthetic camera is closed")
+        image = _check_image(self._source(), self.width_px, self.height_px, "frame source")
+        frame = Frame(
+            image=image,
+            timestamp_s=self._start_time_s + self._sequence * self.period_s,
+            sequence=self._sequence,
+        )
+        self._sequence += 1
+        return frame
+
+    def close(self) -> None:
+        self._closed = True
+
+    def __enter__(self) -> SyntheticCamera:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

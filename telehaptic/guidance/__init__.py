@@ -1,0 +1,1 @@
+"""Seed 000: vision-based divided force guidance (tracker, law, controller, calibration)."""
