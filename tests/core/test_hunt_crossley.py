@@ -6,6 +6,7 @@ import threading
 
 import numpy as np
 import pytest
+from hunt_crossley_reference import reference_estimated_exponent, reference_fixed_exponent
 from scipy.optimize import least_squares
 from telehaptic._core import hunt_crossley_force
 
@@ -36,83 +37,6 @@ def model_force(x, xdot, k, lam, n):
     x = np.asarray(x, dtype=float)
     xn = np.where(x >= 0, np.abs(x) ** n, 0.0)
     return np.where(x >= 0, k * xn + lam * xn * xdot, 0.0)
-
-
-# --- a pure numpy reference of the same two algorithms, written from the header's description ---
-
-
-class ReferenceLinearStage:
-    """Equation 3 on [k, lambda] at a fixed n, started by exact initialisation."""
-
-    def __init__(self, n, beta, decorrelation=1e-6):
-        self.n, self.beta, self.decorrelation = n, beta, decorrelation
-        self.theta = np.zeros(2)
-        self.info = np.zeros((2, 2))
-        self.rhs = np.zeros(2)
-        self.cov = None
-        self.bound = 0.0
-
-    def update(self, xi, vi, fi):
-        mu = np.array([xi**self.n, xi**self.n * vi])
-        if self.cov is None:
-            self.info = self.beta * self.info + np.outer(mu, mu)
-            self.rhs = self.beta * self.rhs + mu * fi
-            diag = self.info[0, 0] * self.info[1, 1]
-            if diag > 0 and np.linalg.det(self.info) > self.decorrelation * diag:
-                cov = np.linalg.inv(self.info)
-                self.cov = 0.5 * (cov + cov.T)
-                self.theta = self.cov @ self.rhs
-                self.bound = np.trace(self.cov)
-            return
-        r_mu = self.cov @ mu
-        gain = r_mu / (self.beta + mu @ r_mu)
-        self.theta = self.theta + gain * (fi - mu @ self.theta)
-        cov = (self.cov - np.outer(gain, r_mu)) / self.beta
-        self.cov = 0.5 * (cov + cov.T)
-        if np.trace(self.cov) > self.bound:
-            self.cov *= self.bound / np.trace(self.cov)
-
-
-def reference_fixed_exponent(x, xdot, force, n, beta=1.0, eps=1e-6, fmin=1e-6):
-    stage = ReferenceLinearStage(n, beta)
-    history = []
-    for xi, vi, fi in zip(x, xdot, force, strict=True):
-        if xi > eps and fi > fmin:
-            stage.update(xi, vi, fi)
-        history.append(stage.theta.copy())
-    return np.array(history)
-
-
-def reference_estimated_exponent(x, xdot, force, n0, beta=1.0, eps=1e-6, fmin=1e-6):
-    psi = np.array([0.0, n0, 0.0])
-    variances = np.array([100.0, 1.0, 100.0])
-    cov = np.diag(variances)
-    ramp = 0.95
-    started = False
-    history = []
-    for xi, vi, fi in zip(x, xdot, force, strict=True):
-        if xi > eps and fi > fmin:
-            lx, lf = np.log(xi), np.log(fi)
-            if not started:
-                psi[0] = lf - psi[1] * lx
-            damping_term = 1 + psi[2] * vi
-            if damping_term > 0.05:
-                started = True
-                grad = np.array([1.0, lx, vi / damping_term])
-                ramp = 0.99 * ramp + 0.01 * beta
-                p_g = cov @ grad
-                gain = p_g / (ramp + grad @ p_g)
-                psi = psi + gain * (lf - (psi[0] + psi[1] * lx + np.log(damping_term)))
-                psi[1] = np.clip(psi[1], 0.5, 3.0)
-                cov = (cov - np.outer(gain, p_g)) / ramp
-                cov = 0.5 * (cov + cov.T)
-                if np.trace(cov) > variances.sum():
-                    cov *= variances.sum() / np.trace(cov)
-        if started:
-            history.append([np.exp(psi[0]), np.exp(psi[0]) * psi[2], psi[1]])
-        else:
-            history.append([0.0, 0.0, psi[1]])
-    return np.array(history)
 
 
 # --- tests ---
