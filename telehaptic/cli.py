@@ -17,7 +17,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 # `telehaptic sim DEVICE`: device -> (module with add_arguments/main, one-line help)
-SIM_DEVICES: dict[str, tuple[str, str]] = {}
+SIM_DEVICES: dict[str, tuple[str, str]] = {
+    "barretthand": ("telehaptic.drivers.barretthand.sim_main", "BarrettHand emulator on a pty"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,56 @@
+"""BarrettHand (BH8-262 / BH8-280) over the serial API, and its emulator.
+
+    from telehaptic.drivers import barretthand
+    with barretthand.connect(url, model="bh8-280") as hand: ...
+    emulator = barretthand.Emulator(object_name="sponge", model="bh8-280")
+    path = emulator.serve_pty()
+
+See docs/devices/barretthand.md.
+"""
+
+from .calibration import StrainCalibration, averaged_force_n
+from .client import BarrettHand, PendingCommand, RealTimeFeedback, RealTimeLoop, connect
+from .control import VelocityController
+from .emulator import Emulator, EmulatorTruth
+from .models import BH8_262, BH8_280, MODELS, HandModel, detect_model, get_model
+from .objects import OBJECTS, ObjectPreset, get_object
+from .protocol import (
+    BarrettHandError,
+    ErrorFlag,
+    HandCommandError,
+    LoopFields,
+    ProtocolError,
+    RealTimeConfig,
+    RealTimeError,
+    RealTimeLayout,
+)
+
+__all__ = [
+    "BH8_262",
+    "BH8_280",
+    "MODELS",
+    "OBJECTS",
+    "BarrettHand",
+    "BarrettHandError",
+    "Emulator",
+    "EmulatorTruth",
+    "ErrorFlag",
+    "HandCommandError",
+    "HandModel",
+    "LoopFields",
+    "ObjectPreset",
+    "PendingCommand",
+    "ProtocolError",
+    "RealTimeConfig",
+    "RealTimeError",
+    "RealTimeFeedback",
+    "RealTimeLayout",
+    "RealTimeLoop",
+    "StrainCalibration",
+    "VelocityController",
+    "averaged_force_n",
+    "connect",
+    "detect_model",
+    "get_model",
+    "get_object",
+]

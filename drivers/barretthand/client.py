@@ -1,0 +1,820 @@
+"""BarrettHand client over a serial line: supervisory commands and the RealTime cycle.
+
+Usage:
+    with barretthand.connect("serial:///dev/ttyUSB0?baud=9600", model="bh8-280") as hand:
+        hand.initialize()
+        hand.change_baud(38400)
+        with hand.realtime() as loop:            # fingers + spread, velocity control
+            while running:
+                feedback = loop.step_toward(targets_rad)   # one cycle: velocities out,
+                                                            # positions + strain in
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+from ..transport import Transport, open_transport
+from .calibration import StrainCalibration, averaged_force_n
+from .control import VelocityController
+from .models import ALL_MOTORS, FINGERS, SPREAD, HandModel, detect_model, get_model
+from .protocol import (
+    ABORT,
+    BAUD_RATES,
+    CR,
+    GLOBAL_PROPERTIES,
+    LINE_END,
+    MOTOR_PROPERTIES,
+    PROMPT,
+    BarrettHandError,
+    HandCommandError,
+    LoopFields,
+    ProtocolError,
+    RealTimeConfig,
+    RealTimeError,
+    RealTimeLayout,
+    SupervisoryReply,
+    format_command,
+    parse_err_line,
+    parse_int_list,
+    parse_motors,
+    parse_supervisory_reply,
+    property_range,
+)
+
+__all__ = ["BarrettHand", "PendingCommand", "RealTimeFeedback", "RealTimeLoop", "connect"]
+
+MotorSpec = str | int | Iterable[int] | None
+_BITS_PER_BYTE = 10  # 8N1: start + 8 data + stop
+
+
+def connect(
+    url: str,
+    model: str | HandModel | None = None,
+    *,
+    baud: int | None = None,
+    command_timeout_s: float = 3.0,
+    calibration: StrainCalibration | None = None,
+    baud_switch_wait_s: float = 1.0,
+) -> BarrettHand:
+    """Open the line, find the prompt, identify the hand; optionally move to `baud`.
+
+    `model` None: detect it from the VERS answer. The hand is not moved (call `initialize`).
+    """
+    transport = open_transport(url, baudrate=9600)
+    try:
+        hand = BarrettHand(
+            transport, model, command_timeout_s=command_timeout_s, calibration=calibration,
+            baud_switch_wait_s=baud_switch_wait_s,
+        )
+        hand.start()
+        if baud is not None and baud != transport.baudrate:
+            hand.change_baud(baud)
+    except BaseException:
+        transport.close()
+        raise
+    return hand
+
+
+class BarrettHand:
+    def __init__(
+        self,
+        transport: Transport,
+        model: str | HandModel | None = None,
+        *,
+        command_timeout_s: float = 3.0,
+        calibration: StrainCalibration | None = None,
+        baud_switch_wait_s: float = 1.0,
+    ) -> None:
+        self.transport = transport
+        self._configured_model = get_model(model) if model is not None else None
+        self.model: HandModel = self._configured_model or get_model("bh8-280")
+        self.command_timeout_s = command_timeout_s
+        self.baud_switch_wait_s = baud_switch_wait_s
+        self._calibration = calibration
+        self.version = ""
+        self._pending: PendingCommand | None = None
+        self._loop: RealTimeLoop | None = None
+        self._closed = False
+        # Velocity limits (1/16 count per ms) and last known positions size motion timeouts.
+        self._close_velocity: dict[int, int] = {}
+        self._open_velocity: dict[int, int] = {}
+        self._positions: dict[int, int] = {}
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Find the prompt, read VERS, pick or check the model, read the velocity limits."""
+        self.sync()
+        self.version = self.command("VERS").text
+        detected = detect_model(self.version)
+        if self._configured_model is not None:
+            if detected is not None and detected != self._configured_model:
+                raise BarrettHandError(
+                    f"configured model {self._configured_model.name} but the hand reports "
+                    f"{self.version!r} ({detected.name})"
+                )
+            self.model = self._configured_model
+        elif detected is not None:
+            self.model = detected
+        else:
+            raise BarrettHandError(
+                f"cannot tell the hand model from VERS {self.version!r}; pass model="
+            )
+        if self._calibration is None:
+            self._calibration = StrainCalibration.nominal(self.model)
+        self._refresh_velocity_limits()
+
+    def sync(self) -> None:
+        """Get to a clean prompt: ^C (aborts a command or leaves RealTime), then CR."""
+        self.transport.write(ABORT)
+        self._read_until_prompt_or_quiet(0.5)
+        self.transport.discard_input()
+        self.transport.write(CR)
+        raw = self._read_until(lambda buf: buf.endswith(PROMPT), self.command_timeout_s,
+                               "a prompt after CR")
+        del raw
+        self.transport.discard_input()
+
+    def close(self) -> None:
+        """Leave RealTime (fingers stopped), abort any running command, close the line."""
+        if self._closed:
+            return
+        try:
+            if self._loop is not None and self._loop.active:
+                self._loop.exit()
+            if self._pending is not None:
+                self._pending.abort()
+        except (OSError, BarrettHandError, TimeoutError):
+            pass  # closing anyway; the line may already be gone
+        finally:
+            self._closed = True
+            self.transport.close()
+
+    def __enter__(self) -> BarrettHand:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def calibration(self) -> StrainCalibration:
+        assert self._calibration is not None
+        return self._calibration
+
+    @calibration.setter
+    def calibration(self, value: StrainCalibration) -> None:
+        self._calibration = value
+
+    # --- raw supervisory exchange -------------------------------------------------------------
+
+    def command(self, text: str, timeout_s: float | None = None, *,
+                check: bool = True) -> SupervisoryReply:
+        """Send one command line, wait for its prompt, parse; raise HandCommandError on ERR."""
+        pending = self.send(text, timeout_s)
+        return pending.wait(check=check)
+
+    def send(self, text: str, timeout_s: float | None = None) -> PendingCommand:
+        """Send a command and return at once; `.wait()` for its prompt, `.abort()` to stop it."""
+        self._require_idle()
+        line = text.encode("ascii") + CR if not text.endswith("\r") else text.encode("ascii")
+        self.transport.discard_input()
+        self.transport.write(line)
+        timeout = (timeout_s if timeout_s is not None else self.command_timeout_s)
+        timeout += self._line_time_s(2 * len(line) + 64)
+        self._pending = PendingCommand(self, line.decode().rstrip("\r"), timeout)
+        return self._pending
+
+    def abort(self) -> SupervisoryReply | None:
+        """^C: stop the running command (the hand answers ERR 16384); None if none ran."""
+        if self._pending is not None:
+            return self._pending.abort()
+        self.transport.write(ABORT)
+        self._read_until_prompt_or_quiet(0.5)
+        return None
+
+    # --- motion -----------------------------------------------------------------------------
+
+    def initialize(self, motors: MotorSpec = None) -> None:
+        """HI: find the joint stops; required after power-up."""
+        chosen = parse_motors(motors)
+        self._motion("HI", chosen, timeout_s=2 * self._full_travel_s(chosen) + 2.0)
+
+    def close_fingers(self, motors: MotorSpec = None, *, wait: bool = True):
+        return self._motion("C", parse_motors(motors), wait=wait)
+
+    def open_fingers(self, motors: MotorSpec = None, *, wait: bool = True):
+        return self._motion("O", parse_motors(motors), wait=wait)
+
+    def move(self, motors: MotorSpec = None, position_counts: int | None = None, *,
+             wait: bool = True):
+        """M [pos]: move to `position_counts` (the motors' DP when None)."""
+        chosen = parse_motors(motors)
+        args: list[int] = []
+        if position_counts is not None:
+            for motor in chosen:
+                self._check_range("P", motor, position_counts)
+            args = [position_counts]
+        return self._motion("M", chosen, args, target_counts=position_counts, wait=wait)
+
+    def move_to_angle(self, motors: MotorSpec, angle_rad: float, *, wait: bool = True):
+        chosen = parse_motors(motors)
+        counts = {self.model.rad_to_counts(m, angle_rad) for m in chosen}
+        if len(counts) != 1:
+            raise ValueError("fingers and spread have different count scales: move them apart")
+        return self.move(chosen, counts.pop(), wait=wait)
+
+    def home(self, motors: MotorSpec = None):
+        return self._motion("HOME", parse_motors(motors))
+
+    def incremental_close(self, motors: MotorSpec = None, step_counts: int | None = None):
+        return self._incremental("IC", motors, step_counts)
+
+    def incremental_open(self, motors: MotorSpec = None, step_counts: int | None = None):
+        return self._incremental("IO", motors, step_counts)
+
+    def torque_close(self, motors: MotorSpec = None, *, wait: bool = True):
+        return self._motion("TC", parse_motors(motors), wait=wait)
+
+    def torque_open(self, motors: MotorSpec = None, *, wait: bool = True):
+        return self._motion("TO", parse_motors(motors), wait=wait)
+
+    def terminate(self, motors: MotorSpec = None) -> None:
+        """T: motors off (the fingers no longer hold)."""
+        self.command(self._text("T", parse_motors(motors)))
+
+    # --- properties ---------------------------------------------------------------------------
+
+    def get_property(self, name: str, motors: MotorSpec = None) -> dict[int, int]:
+        name = self._motor_property(name)
+        chosen = parse_motors(motors)
+        reply = self.command(self._text("FGET", chosen, [name]))
+        if len(reply.lines) != 1:
+            raise ProtocolError(f"FGET {name}: expected one result line, got {reply.lines!r}")
+        values = parse_int_list(reply.lines[0], len(chosen), f"FGET {name} values")
+        return dict(zip(chosen, values, strict=True))
+
+    def set_properties(self, motors: MotorSpec, **values: int) -> None:
+        """FSET on `motors`, e.g. set_properties("G", MCV=120, HSG=200); values are checked."""
+        chosen = parse_motors(motors)
+        args: list[str | int] = []
+        for raw_name, value in values.items():
+            name = self._motor_property(raw_name)
+            if MOTOR_PROPERTIES[name].read_only:
+                raise ValueError(f"motor property {name} is read-only")
+            for motor in chosen:
+                self._check_range(name, motor, value)
+            args += [name, int(value)]
+        if not args:
+            raise ValueError("set_properties needs at least one property")
+        self.command(self._text("FSET", chosen, args))
+        if "MCV" in values or "MOV" in values:
+            self._refresh_velocity_limits()
+
+    def get_global(self, name: str) -> int:
+        name = self._global_property(name)
+        reply = self.command(format_command("PGET", [name]).decode().rstrip("\r"))
+        if len(reply.lines) != 1:
+            raise ProtocolError(f"PGET {name}: expected one result line, got {reply.lines!r}")
+        return parse_int_list(reply.lines[0], 1, f"PGET {name} value")[0]
+
+    def set_global(self, name: str, value: int) -> None:
+        name = self._global_property(name)
+        spec = GLOBAL_PROPERTIES[name]
+        if spec.read_only:
+            raise ValueError(f"global property {name} is read-only")
+        if name == "BAUD":
+            raise ValueError("change the line rate with change_baud(), which also switches "
+                             "the host side")
+        if not spec.low <= value <= spec.high:
+            raise ValueError(f"global property {name}: {value} is outside {spec.low}..{spec.high}")
+        self.command(format_command("PSET", [name, value]).decode().rstrip("\r"))
+
+    def positions_counts(self, motors: MotorSpec = None) -> dict[int, int]:
+        positions = self.get_property("P", motors)
+        self._positions.update(positions)
+        return positions
+
+    def joint_angles_rad(self, motors: MotorSpec = None) -> dict[int, float]:
+        return {m: self.model.counts_to_rad(m, c) for m, c in self.positions_counts(motors).items()}
+
+    def strain_counts(self, motors: MotorSpec = "G") -> dict[int, int]:
+        return self.get_property("SG", motors)
+
+    def fingertip_forces_n(self) -> dict[int, float]:
+        return self.calibration.forces_n(self.strain_counts("G"))
+
+    def velocity_limits_rad_s(self) -> dict[int, tuple[float, float]]:
+        """(close, open) speed limit per motor, rad/s."""
+        return {
+            m: (self.model.velocity_units_to_rad_s(m, self._close_velocity[m]),
+                self.model.velocity_units_to_rad_s(m, self._open_velocity[m]))
+            for m in ALL_MOTORS
+        }
+
+    def set_velocity_limits(self, motors: MotorSpec, close_rad_s: float | None = None,
+                            open_rad_s: float | None = None) -> None:
+        chosen = parse_motors(motors)
+        values: dict[str, int] = {}
+        for name, speed in (("MCV", close_rad_s), ("MOV", open_rad_s)):
+            if speed is None:
+                continue
+            units = {round(self.model.rad_s_to_velocity_units(m, speed)) for m in chosen}
+            if len(units) != 1:
+                raise ValueError("fingers and spread have different count scales: set apart")
+            values[name] = units.pop()
+        self.set_properties(chosen, **values)
+
+    def set_strain_thresholds(self, motors: MotorSpec, high_counts: int | None = None,
+                              low_counts: int | None = None) -> None:
+        """HSG/LSG: supervisory motion stops when strain leaves low..high."""
+        values = {}
+        if high_counts is not None:
+            values["HSG"] = high_counts
+        if low_counts is not None:
+            values["LSG"] = low_counts
+        self.set_properties(motors, **values)
+
+    def temperature_c(self) -> float:
+        return self.get_global("TEMP") / 10.0
+
+    def save_motor_properties(self, motors: MotorSpec = None) -> None:
+        self.command(self._text("FSAVE", parse_motors(motors)))
+
+    def load_motor_properties(self, motors: MotorSpec = None) -> None:
+        self.command(self._text("FLOAD", parse_motors(motors)))
+        self._refresh_velocity_limits()
+
+    def default_motor_properties(self, motors: MotorSpec = None) -> None:
+        self.command(self._text("FDEF", parse_motors(motors)))
+        self._refresh_velocity_limits()
+
+    def save_global_properties(self) -> None:
+        self.command("PSAVE")
+
+    def load_global_properties(self) -> None:
+        self.command("PLOAD")
+
+    def default_global_properties(self) -> None:
+        self.command("PDEF")
+
+    # --- line rate and reset --------------------------------------------------------------------
+
+    def change_baud(self, baud: int) -> None:
+        """PSET BAUD: the hand switches after its LF CR; we switch, wait, send CR, see a prompt."""
+        if baud not in BAUD_RATES:
+            raise ValueError(f"baud {baud} is not one the hand supports: {BAUD_RATES}")
+        self._require_idle()
+        text = f"PSET BAUD {baud // 100}"
+        self.transport.discard_input()
+        self.transport.write(text.encode() + CR)
+        expected = text.encode() + LINE_END
+        raw = self._read_until(
+            lambda buf: buf.endswith(PROMPT) or buf == expected,
+            self.command_timeout_s, f"the echo of {text!r}",
+        )
+        # An error comes with its prompt at the old rate; give it a moment to arrive.
+        raw += self._read_until_prompt_or_quiet(0.15) if not raw.endswith(PROMPT) else b""
+        if raw.endswith(PROMPT):
+            parse_supervisory_reply(text, raw).raise_for_error()
+            raise ProtocolError(f"{text}: the hand prompted at the old rate instead of switching")
+        self.transport.set_baudrate(baud)
+        time.sleep(self.baud_switch_wait_s)
+        self.transport.discard_input()
+        self.transport.write(CR)
+        self._read_until(lambda buf: buf.endswith(PROMPT), self.command_timeout_s,
+                         f"a prompt at {baud} baud")
+
+    def reset(self) -> str:
+        """RESET: the hand reboots at 9600 baud, uninitialised; returns its banner."""
+        self._require_idle()
+        self.transport.discard_input()
+        self.transport.write(b"RESET" + CR)
+        self.transport.set_baudrate(9600)
+        raw = self._read_until(lambda buf: buf.endswith(PROMPT) and b"Firmware" in buf,
+                               self.command_timeout_s + 2.0, "the banner after RESET")
+        text = raw.decode("ascii", "replace")
+        banner = [line for line in text.split("\n\r") if "Firmware" in line]
+        self._positions.clear()
+        self._refresh_velocity_limits()
+        return banner[0] if banner else text
+
+    # --- RealTime ---------------------------------------------------------------------------
+
+    def default_realtime_config(self, motors: MotorSpec = None) -> RealTimeConfig:
+        """Velocity control with position and strain feedback, scaled to this model's speeds."""
+        chosen = parse_motors(motors)
+        fields = {}
+        for motor in chosen:
+            # LCV is s8 with 4 fraction bits, times LCVC: pick LCVC so +-127 covers the limits.
+            fastest = max(self._close_velocity.get(motor, 100), self._open_velocity.get(motor, 100))
+            coefficient = min(255, max(1, math.ceil(fastest / 127)))
+            fields[motor] = LoopFields(
+                velocity=True, velocity_coefficient=coefficient, strain=motor != SPREAD,
+                absolute_position=True,
+            )
+        return RealTimeConfig(chosen, fields)
+
+    def realtime(
+        self,
+        config: RealTimeConfig | None = None,
+        *,
+        controller: VelocityController | None = None,
+    ) -> RealTimeLoop:
+        """Configure the fields, enter LOOP; use as a context manager (leaves cleanly)."""
+        self._require_idle()
+        loop = RealTimeLoop(self, config or self.default_realtime_config(), controller)
+        loop.enter()
+        return loop
+
+    # --- internals ------------------------------------------------------------------------------
+
+    def _text(self, verb: str, motors: Sequence[int] | None, args: Iterable[str | int] = ()) -> str:
+        return format_command(verb, args, motors).decode().rstrip("\r")
+
+    def _motion(self, verb: str, motors: tuple[int, ...], args: Sequence[int] = (), *,
+                target_counts: int | None = None, timeout_s: float | None = None,
+                wait: bool = True):
+        if timeout_s is None:
+            timeout_s = self._motion_timeout_s(motors, verb, target_counts)
+        pending = self.send(self._text(verb, motors, args), timeout_s)
+        for motor in motors:
+            self._positions.pop(motor, None)  # unknown until read back
+        return pending.wait() if wait else pending
+
+    def _incremental(self, verb: str, motors: MotorSpec, step_counts: int | None):
+        chosen = parse_motors(motors)
+        args = [] if step_counts is None else [step_counts]
+        if step_counts is not None:
+            for motor in chosen:
+                self._check_range("DS", motor, step_counts)
+        return self._motion(verb, chosen, args)
+
+    def _full_travel_s(self, motors: Sequence[int]) -> float:
+        return max(self._travel_s(m, self.model.counts_max(m), "O") for m in motors)
+
+    def _travel_s(self, motor: int, distance_counts: float, verb: str) -> float:
+        table = self._open_velocity if verb in ("O", "IO", "TO", "HI") else self._close_velocity
+        speed_counts_per_s = min(table.get(motor, 16), 4080) / 16.0 * 1000.0
+        return distance_counts / max(speed_counts_per_s, 1.0)
+
+    def _motion_timeout_s(self, motors: Sequence[int], verb: str,
+                          target_counts: int | None) -> float:
+        """Time the slowest motor needs for its travel, with margin: the prompt waits for it."""
+        slowest = 0.0
+        for motor in motors:
+            distance = float(self.model.counts_max(motor))
+            if target_counts is not None and motor in self._positions:
+                distance = abs(target_counts - self._positions[motor])
+            # Opening and closing limits may differ: size by the slower one.
+            slowest = max(slowest, self._travel_s(motor, distance, "C"),
+                          self._travel_s(motor, distance, "O"))
+        return 1.5 * slowest + self.command_timeout_s
+
+    def _refresh_velocity_limits(self) -> None:
+        self._close_velocity = self.get_property("MCV")
+        self._open_velocity = self.get_property("MOV")
+
+    def _motor_property(self, name: str) -> str:
+        name = name.upper()
+        if name not in MOTOR_PROPERTIES:
+            raise ValueError(f"unknown motor property {name!r}")
+        return name
+
+    def _global_property(self, name: str) -> str:
+        name = name.upper()
+        if name not in GLOBAL_PROPERTIES:
+            raise ValueError(f"unknown global property {name!r}")
+        return name
+
+    def _check_range(self, name: str, motor: int, value: int) -> None:
+        low, high = property_range(name, motor, self.model)
+        if not low <= value <= high:
+            raise ValueError(
+                f"{name} = {value} for motor {motor} is outside {low}..{high} on the "
+                f"{self.model.name}"
+            )
+
+    def _require_idle(self) -> None:
+        if self._closed:
+            raise BarrettHandError("the BarrettHand connection is closed")
+        if self._pending is not None:
+            raise BarrettHandError(
+                f"command {self._pending.command!r} is still running: wait() or abort() it"
+            )
+        if self._loop is not None and self._loop.active:
+            raise BarrettHandError("the hand is in RealTime mode: leave the loop first")
+
+    def _line_time_s(self, byte_count: int) -> float:
+        baud = self.transport.baudrate or 38400
+        return byte_count * _BITS_PER_BYTE / baud
+
+    def _read_until(self, done, timeout_s: float, what: str) -> bytes:
+        deadline = time.monotonic() + timeout_s
+        buffer = bytearray()
+        while not done(bytes(buffer)):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(
+                    f"{self.transport.url}: no {what} within {timeout_s:.2f} s "
+                    f"(got {bytes(buffer[-40:])!r})"
+                )
+            buffer += self.transport.read(4096, min(remaining, 0.05))
+        return bytes(buffer)
+
+    def _read_until_prompt_or_quiet(self, quiet_s: float) -> bytes:
+        buffer = bytearray()
+        while True:
+            chunk = self.transport.read(4096, quiet_s)
+            if not chunk:
+                return bytes(buffer)
+            buffer += chunk
+            if buffer.endswith(PROMPT):
+                return bytes(buffer)
+
+
+class PendingCommand:
+    """A command the hand is executing; its prompt comes when the motion is done."""
+
+    def __init__(self, hand: BarrettHand, command: str, timeout_s: float) -> None:
+        self.hand = hand
+        self.command = command
+        self.timeout_s = timeout_s
+        self.deadline = time.monotonic() + timeout_s
+        self._buffer = bytearray()
+        self.reply: SupervisoryReply | None = None
+
+    def done(self) -> bool:
+        """Poll without blocking."""
+        if self.reply is None:
+            self._buffer += self.hand.transport.read(4096, 0.0)
+            if self._buffer.endswith(PROMPT):
+                self._finish()
+        return self.reply is not None
+
+    def wait(self, *, check: bool = True) -> SupervisoryReply:
+        """Block until the prompt; on timeout stop the hand with ^C and raise TimeoutError."""
+        while self.reply is None:
+            remaining = self.deadline - time.monotonic()
+            if remaining <= 0:
+                self._stop_after_timeout()
+            self._buffer += self.hand.transport.read(4096, min(remaining, 0.05))
+            if self._buffer.endswith(PROMPT):
+                self._finish()
+        return self.reply.raise_for_error() if check else self.reply
+
+    def abort(self) -> SupervisoryReply:
+        """^C: the hand stops and answers (normally ERR 16384); returns that reply unchecked."""
+        if self.reply is not None:
+            return self.reply
+        self.hand.transport.write(ABORT)
+        self.deadline = time.monotonic() + self.hand.command_timeout_s
+        return self.wait(check=False)
+
+    def _finish(self) -> None:
+        try:
+            self.reply = parse_supervisory_reply(self.command, bytes(self._buffer))
+        finally:
+            if self.hand._pending is self:
+                self.hand._pending = None
+            if self.reply is None:  # a malformed reply: resynchronise before anyone goes on
+                self.hand.transport.discard_input()
+
+    def _stop_after_timeout(self) -> None:
+        got = bytes(self._buffer[-40:])
+        self.hand.transport.write(ABORT)  # never leave the hand moving
+        self.hand._read_until_prompt_or_quiet(0.5)
+        self.hand.transport.discard_input()
+        if self.hand._pending is self:
+            self.hand._pending = None
+        raise TimeoutError(
+            f"{self.command!r}: no prompt within {self.timeout_s:.2f} s (got {got!r}); "
+            "sent ^C to stop the hand"
+        )
+
+
+@dataclass(frozen=True)
+class RealTimeFeedback:
+    """One RealTime cycle's feedback in SI units (None where a field is off)."""
+
+    time_s: float
+    positions_counts: dict[int, int | None]
+    joint_angles_rad: dict[int, float | None]
+    velocities_rad_s: dict[int, float | None]
+    strain_counts: dict[int, int | None]
+    fingertip_forces_n: dict[int, float]  # seed eq. 6, fingers with strain on
+    averaged_force_n: float  # seed eq. 7
+    temperature_c: float | None
+    commanded_velocities_rad_s: dict[int, float] = field(default_factory=dict)
+
+
+class RealTimeLoop:
+    """The hand in RealTime mode: one `cycle` call per control period.
+
+    `cycle(velocities_rad_s)` sends one control block ("C") and returns the feedback block;
+    `step_toward(targets_rad)` does the same with velocities from the velocity controller.
+    An ERR from the hand raises RealTimeError (the hand is then in supervisory mode);
+    `recover()` re-enters the loop.
+    """
+
+    def __init__(self, hand: BarrettHand, config: RealTimeConfig,
+                 controller: VelocityController | None = None) -> None:
+        self.hand = hand
+        self.config = config
+        self.layout = RealTimeLayout(config, hand.model)
+        self.controller = controller or VelocityController()
+        self.active = False
+        self.cycles = 0
+        self.errors = 0
+        self.last: RealTimeFeedback | None = None
+        self._reported: dict[int, int] = {}  # LFDP base: last reported position per motor
+        self._has_control = self.layout.control_size > 0
+
+    # context manager: leave RealTime whatever happens inside
+    def __enter__(self) -> RealTimeLoop:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.exit()
+
+    def enter(self) -> None:
+        """FSET the fields, PSET LFT, take the position baseline, LOOP, wait for '*'."""
+        *setup, loop_line = self.config.setup_commands()
+        for line in setup:
+            self.hand.command(line.decode().rstrip("\r"))
+        self._start_loop(loop_line)
+
+    def _start_loop(self, loop_line: bytes | None = None) -> None:
+        if loop_line is None:
+            loop_line = self.config.setup_commands()[-1]
+        self._reported = self.hand.positions_counts(self.config.motors)
+        text = loop_line.decode().rstrip("\r")
+        self.hand.transport.discard_input()
+        self.hand.transport.write(loop_line)
+        echo = text.encode()
+        raw = self.hand._read_until(
+            lambda buf: buf.endswith(PROMPT) or (buf.startswith(echo) and buf.endswith(b"*")),
+            self.hand.command_timeout_s, f"'*' after {text}",
+        )
+        if raw.endswith(PROMPT):
+            parse_supervisory_reply(text, raw).raise_for_error()
+            raise ProtocolError(f"{text}: hand prompted instead of starting RealTime")
+        between = raw[len(echo) : -1]
+        if between not in (b"", LINE_END):
+            raise ProtocolError(f"{text}: unexpected bytes {between!r} before '*'")
+        self.active = True
+        self.hand._loop = self
+        self.last = None
+
+    def cycle(
+        self,
+        velocities_rad_s: Sequence[float] | Mapping[int, float] | None = None,
+        gains: Sequence[int] | None = None,
+        torques: Sequence[int] | None = None,
+        *,
+        feedback: bool = True,
+    ) -> RealTimeFeedback | None:
+        """One control block out, one feedback block (or '*') in; values in LOOP-motor order."""
+        velocities = self._velocity_map(velocities_rad_s)
+        raw_velocities = [self._velocity_raw(m, velocities.get(m, 0.0)) for m in self.config.motors]
+        header = ("C" if feedback else "c") if self._has_control else "A" if feedback else "a"
+        block = self.layout.pack_control(header, raw_velocities, gains, torques)
+        reply = self._exchange(block, self.layout.feedback_size if feedback else 1)
+        self.cycles += 1
+        if not feedback:
+            return None
+        self.last = self._decode(reply, velocities)
+        return self.last
+
+    def step_toward(self, targets_rad: Sequence[float | None] | Mapping[int, float]
+                    ) -> RealTimeFeedback:
+        """Velocity control toward position targets: one cycle at the controller's velocities."""
+        if self.last is None:
+            self.cycle()  # need positions first; zero velocities
+        assert self.last is not None
+        targets = (dict(targets_rad) if isinstance(targets_rad, Mapping)
+                   else dict(zip(self.config.motors, targets_rad, strict=True)))
+        velocities = {}
+        for motor in self.config.motors:
+            target = targets.get(motor)
+            position = self.last.joint_angles_rad.get(motor)
+            velocities[motor] = (0.0 if target is None or position is None
+                                 else self.controller.velocity_rad_s(target, position))
+        result = self.cycle(velocities)
+        assert result is not None
+        return result
+
+    def exit(self) -> None:
+        """Zero velocities, then ^C; the hand prompts and is back in supervisory mode."""
+        if not self.active:
+            return
+        try:
+            if self._has_control:
+                self.cycle(feedback=False)
+        finally:
+            self.active = False
+            self.hand.transport.write(ABORT)
+            self.hand._read_until(lambda buf: buf.endswith(PROMPT), self.hand.command_timeout_s,
+                                  "the prompt after leaving RealTime")
+            self.hand.transport.discard_input()
+
+    def recover(self) -> None:
+        """Re-enter the loop after a RealTimeError (the fields are still set on the hand)."""
+        if self.active:
+            return
+        self.hand._require_idle()
+        self._start_loop()
+
+    # --- internals ------------------------------------------------------------------------
+
+    def _velocity_map(self, velocities) -> dict[int, float]:
+        if velocities is None:
+            return {}
+        if isinstance(velocities, Mapping):
+            return {int(m): float(v) for m, v in velocities.items()}
+        return {m: float(v) for m, v in zip(self.config.motors, velocities, strict=True)}
+
+    def _velocity_raw(self, motor: int, velocity_rad_s: float) -> int:
+        units = self.hand.model.rad_s_to_velocity_units(motor, velocity_rad_s)
+        raw = round(units / self.config.fields[motor].velocity_coefficient)
+        return max(-128, min(127, raw))
+
+    def _exchange(self, block: bytes, reply_size: int) -> bytes:
+        if not self.active:
+            raise BarrettHandError("RealTime loop is not active (call recover() after an ERR)")
+        transport = self.hand.transport
+        timeout_s = 0.5 + self.hand._line_time_s(len(block) + reply_size)
+        transport.write(block)
+        first = transport.read(1, timeout_s)
+        if not first:
+            self._give_up(f"no answer to RealTime header {block[:1]!r} within {timeout_s:.2f} s",
+                          TimeoutError)
+        if first == b"*":
+            rest = transport.read_exactly(reply_size - 1, timeout_s) if reply_size > 1 else b""
+            return first + rest
+        if first == b"\n":
+            # "\n\rERR n\n\r=> ": the hand has left RealTime.
+            raw = first + self.hand._read_until(lambda buf: buf.endswith(PROMPT), timeout_s + 1.0,
+                                                "the prompt after a RealTime error")
+            self.active = False
+            self.errors += 1
+            lines = [s for s in raw[: -len(PROMPT)].decode("ascii", "replace").split("\n\r") if s]
+            codes = [parse_err_line(line) for line in lines]
+            if len(codes) == 1 and codes[0] is not None:
+                raise RealTimeError(f"RealTime cycle {self.cycles}", codes[0])
+            self._give_up(f"unexpected text in RealTime: {raw!r}", ProtocolError)
+        self._give_up(f"RealTime reply starts with {first!r}, expected '*' or an ERR line",
+                      ProtocolError)
+        raise AssertionError("unreachable")
+
+    def _give_up(self, message: str, kind: type[Exception]) -> None:
+        """Leave RealTime (^C) and resynchronise to the prompt, then raise."""
+        self.active = False
+        self.errors += 1
+        with contextlib.suppress(OSError, TimeoutError, BarrettHandError):
+            self.hand.sync()
+        raise kind(f"{self.hand.transport.url}: {message}; left RealTime")
+
+    def _decode(self, block: bytes, commanded: Mapping[int, float]) -> RealTimeFeedback:
+        raw = self.layout.unpack_feedback(block)
+        model = self.hand.model
+        positions: dict[int, int | None] = {}
+        angles: dict[int, float | None] = {}
+        speeds: dict[int, float | None] = {}
+        strains: dict[int, int | None] = {}
+        for motor, data in raw.motors.items():
+            f = self.config.fields[motor]
+            position = data.absolute_position
+            if data.delta_position is not None:
+                # The hand keeps the same "reported position" and moves it by delta * LFDPC.
+                self._reported[motor] = (self._reported.get(motor, 0)
+                                         + data.delta_position * f.delta_position_coefficient)
+                if position is None:
+                    position = self._reported[motor]
+            positions[motor] = position
+            angles[motor] = None if position is None else model.counts_to_rad(motor, position)
+            speeds[motor] = (None if data.velocity is None else
+                             data.velocity * f.feedback_velocity_coefficient * 1000.0
+                             * model.rad_per_count(motor))
+            strains[motor] = data.strain
+        finger_strain = {m: s for m, s in strains.items() if m in FINGERS and s is not None}
+        forces = self.hand.calibration.forces_n(finger_strain)
+        return RealTimeFeedback(
+            time_s=time.monotonic(),
+            positions_counts=positions,
+            joint_angles_rad=angles,
+            velocities_rad_s=speeds,
+            strain_counts=strains,
+            fingertip_forces_n=forces,
+            averaged_force_n=averaged_force_n(forces.values()),
+            temperature_c=None if raw.temperature is None else float(raw.temperature),
+            commanded_velocities_rad_s=dict(commanded),
+        )
+
+
+# HandCommandError re-exported for callers catching errors from this module.
+__all__ += ["HandCommandError"]

@@ -1,0 +1,45 @@
+"""`telehaptic sim barretthand --pty [--object NAME] [--model bh8-280|bh8-262]`."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+
+from .emulator import Emulator
+from .models import MODELS
+from .objects import OBJECTS
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--pty", action="store_true", required=True,
+                        help="serve on a pseudo-terminal and print its path")
+    parser.add_argument("--object", default="tennis_ball",
+                        help=f"object between the fingers: {', '.join(OBJECTS)} or 'none'")
+    parser.add_argument("--model", default="bh8-280", choices=sorted(MODELS),
+                        help="which hand to emulate")
+    parser.add_argument("--no-pace", dest="pace", action="store_false",
+                        help="do not charge the baud rate's byte time (faster than a real line)")
+    parser.add_argument("--fast", action="store_true",
+                        help="integrate motions at once instead of in real time")
+    parser.add_argument("--strain-noise", type=float, default=1.0, metavar="COUNTS",
+                        help="standard deviation of the strain gauge noise (default 1 count)")
+
+
+def main(args: argparse.Namespace) -> int:
+    object_name = None if args.object.lower() == "none" else args.object
+    emulator = Emulator(
+        object_name, args.model, realtime_clock=not args.fast, pace_line=args.pace,
+        strain_noise_counts=args.strain_noise,
+    )
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    path = emulator.serve_pty()
+    print(path, flush=True)
+    try:
+        while not stop.wait(0.2):
+            pass
+    finally:
+        emulator.close()
+    return 0
