@@ -15,6 +15,8 @@ import struct
 from dataclasses import dataclass, field
 from enum import IntEnum
 
+from .errors import ArcosProtocolError, ArcosRangeError
+
 HEADER = b"\xfa\xfb"
 ARG_POSITIVE_INT = 0x3B
 ARG_NEGATIVE_INT = 0x1B
@@ -22,18 +24,6 @@ ARG_STRING = 0x2B
 MAX_SEND_PACKET_BYTES = 200  # the firmware spec: whole packet, header to checksum
 MAX_RECEIVE_LENGTH_BYTE = 249  # accept up to this LEN on receive
 MIN_LENGTH_BYTE = 3  # ID + two checksum bytes
-
-
-class ArcosError(Exception):
-    """Base class of every ARCOS driver error."""
-
-
-class ArcosProtocolError(ArcosError, ValueError):
-    """A packet or argument that breaks the ARCOS wire format."""
-
-
-class ArcosRangeError(ArcosError, ValueError):
-    """A command value, joint number or angle outside what the robot accepts."""
 
 
 class Command(IntEnum):

@@ -9,11 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .codec import ArcosError
+from .errors import ArcosConfigError
 
-
-class ArcosConfigError(ArcosError, ValueError):
-    """Wrong or unknown robot configuration."""
+__all__ = ["ROBOT_PARAMS", "ArcosConfigError", "RobotParams", "SonarUnit", "params_for"]
 
 
 @dataclass(frozen=True)
