@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 # `telehaptic sim DEVICE`: device -> (module with add_arguments/main, one-line help)
 SIM_DEVICES: dict[str, tuple[str, str]] = {
+    "arcos": ("telehaptic.drivers.arcos.sim_main", "Pioneer 3-AT + Arm (ARCOS), TCP or pty"),
     "barretthand": ("telehaptic.drivers.barretthand.sim_main", "BarrettHand emulator on a pty"),
 }
 
