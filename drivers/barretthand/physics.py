@@ -61,8 +61,8 @@ class HandPhysics:
         self._rng = random.Random(self.seed)
         if not self.motors:
             for motor in (*FINGERS, SPREAD):
-                # Power-up: somewhere off the stops, until HI finds them.
-                self.motors[motor] = MotorState(0.1 * self.model.counts_max(motor))
+                # Power-up: a little off the open stop (clear of every preset), until HI.
+                self.motors[motor] = MotorState(0.02 * self.model.counts_max(motor))
         self.strain_zero_counts = {
             f: self.model.strain_unloaded_counts + _STRAIN_ZERO_OFFSETS[f] for f in FINGERS
         }
