@@ -208,9 +208,11 @@ class ReportLayout:
         # A selector array is also found by the usage of its logical collection
         # (e.g. the Effect Type collection around the ET ... usages).
         for f in self.fields:
-            if f.is_array and f.usages and f.collections and f.collections[-1] == usage:
-                if within is None or within in f.collections:
-                    return Slot(f, 0, f.usages[0])
+            if (
+                f.is_array and f.usages and f.collections and f.collections[-1] == usage
+                and (within is None or within in f.collections)
+            ):
+                return Slot(f, 0, f.usages[0])
         where = f" inside {usage_name(within)}" if within is not None else ""
         raise KeyError(
             f"{self.kind} report {self.report_id} has no field for {usage_name(usage)}{where}"

@@ -365,6 +365,9 @@ class SidewinderEmulator:
         self._since_report_s = 0.0
         self._thread: threading.Thread | None = None
         self._running = False
+        # Fault injection for tests: "error" answers the next Create New Effect with Block
+        # Load error, "silent" leaves Block Load without a status (a device that never answers).
+        self.block_load_fault: str | None = None
         self.power_on()
 
     # ------------------------------------------------------------------ device state
@@ -438,9 +441,16 @@ class SidewinderEmulator:
         self.received.append(("feature", name))
         if name != "Create New Effect Report":
             raise EmulatorReportError(f"SET_REPORT of read-only feature report {name}")
+        fault, self.block_load_fault = self.block_load_fault, None
+        if fault == "silent":
+            self.block_load = (0, 0, self.ram_pool_available)
+            return
         try:
             effect_type = view.choice(bits, "Effect Type")
         except EmulatorReportError:
+            fault = "error"
+        if fault == "error" or effect_type not in CONDITION_TYPES + PERIODIC_TYPES + (
+                "ET Constant Force", "ET Ramp"):
             self.block_load = (0, 3, self.ram_pool_available)  # error
             return
         free = [b for b in range(self.block_range[0], self.block_range[1] + 1)
