@@ -492,6 +492,10 @@ class ArcosClient:
         if self._closed:
             return
         self._closed = True
+        # Stop the reader first, so no keepalive can follow our CLOSE.
+        self._closing.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=2.0)
         if self._fault is None:
             with contextlib.suppress(ArcosError, TransportError, OSError), self._write_lock:
                 self.transport.write(codec.encode_command(Command.STOP))
@@ -499,9 +503,6 @@ class ArcosClient:
                     self.transport.write(codec.encode_command(Command.ARM_STOP, 255))
                 self.transport.write(codec.encode_command(Command.ENABLE, 0))
                 self.transport.write(codec.encode_command(Command.CLOSE))
-        self._closing.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=2.0)
         with contextlib.suppress(OSError):
             self.transport.close()
         _open_clients.discard(self)

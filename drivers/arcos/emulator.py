@@ -516,6 +516,7 @@ class Emulator:
         sonar_per_cycle: int = 4,
         max_sonar_range_mm: int = 5000,
         ignore_sync: bool = False,
+        refuse_close: bool = False,
     ) -> None:
         if arm_status_layout not in ("aria", "manual"):
             raise ValueError(
@@ -529,6 +530,9 @@ class Emulator:
         self.serial_baud = serial_baud
         self.pace_output = pace_output
         self.ignore_sync = ignore_sync  # play a dead robot (for "no reply to sync" tests)
+        self.refuse_close = refuse_close  # play a robot another client keeps open
+        self.mute_sips = False  # stop the SIP stream (a link that silently died one way)
+        self._injected: list[bytes] = []
         self.arm = EmulatedArm(arm, arm_joints, self.timing, arm_status_layout, arm_version)
         self.counters = EmulatorCounters()
         self.command_log: collections.deque[ReceivedCommand] = collections.deque(maxlen=4096)
@@ -667,6 +671,11 @@ class Emulator:
         with self._lock:
             return list(self.command_log)
 
+    def inject(self, raw: bytes) -> None:
+        """Send these bytes to the client as they are (line noise, corrupted packets)."""
+        with self._lock:
+            self._injected.append(bytes(raw))
+
     def set_pose(self, x_m: float, y_m: float, theta_rad: float) -> None:
         """Teleport the robot in the world (odometry is not told, as on a real robot)."""
         with self._lock:
@@ -776,7 +785,8 @@ class Emulator:
         if code == _PULSE:
             return []
         if code == _CLOSE:
-            self._reset_protocol()
+            if not self.refuse_close:
+                self._reset_protocol()
             return []
         if code == _ENABLE:
             self.motors_enabled = bool(iarg)
@@ -971,10 +981,11 @@ class Emulator:
         self.battery_v = max(10.0, self.battery_v - dt * (2e-5 + 2e-4 * abs(v_m_s)))
 
     def _periodic(self, now: float) -> list[bytes]:
-        if not self.is_open or now < self._next_sip_at:
-            return []
+        injected, self._injected = self._injected, []
+        if not self.is_open or now < self._next_sip_at or self.mute_sips:
+            return injected
         self._next_sip_at = max(self._next_sip_at + self.timing.sip_period_s, now)
-        packets = [self._sip_packet()]
+        packets = [*injected, self._sip_packet()]
         self.counters.sips_sent += 1
         if self.encoder_mode == 2:
             packets.append(self._encoder_packet())

@@ -1,0 +1,305 @@
+"""The driver against the emulator over real transports: a pty at 9600 baud, and TCP."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import pytest
+import serial
+from telehaptic.drivers import arcos
+from telehaptic.drivers.arcos import codec
+from telehaptic.drivers.arcos.emulator import Box, Scene
+
+FAST = arcos.EmulatorTiming(sip_period_s=0.05, watchdog_s=0.6, arm_power_settle_s=0.1,
+                            arm_init_s=0.05, arm_check_s=0.05)
+BRISK = {"trans_accel_mm_s2": 1500.0, "rot_accel_deg_s2": 600.0, "rot_vel_max_deg_s": 200.0}
+CLIENT = {"lost_link_s": 1.0, "keepalive_period_s": 0.15, "sync_step_timeout_s": 0.3}
+
+
+def wait_until(predicate, timeout_s: float = 5.0, step_s: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step_s)
+    return predicate()
+
+
+@pytest.fixture
+def emulator():
+    emu = arcos.Emulator(timing=FAST, **BRISK)
+    yield emu
+    emu.close()
+
+
+@pytest.mark.parametrize("transport", ["pty", "tcp"])
+def test_connect_drive_and_close_leaves_the_robot_stopped(emulator, transport):
+    url = emulator.serve_pty() if transport == "pty" else emulator.serve_tcp()
+    with arcos.connect(url, **CLIENT) as robot:
+        assert robot.identity.subclass == "p3at-sh" and robot.identity.robot_class == "Pioneer"
+        if transport == "pty":
+            assert robot.identity.baudrate == 9600
+        assert robot.config is not None and robot.config.subtype == "p3at-sh"
+        state = robot.wait_for_sip()
+        assert state.motors_enabled and state.battery_v == pytest.approx(13.0, abs=0.1)
+        robot.set_velocity(0.3, 0.2)
+        assert wait_until(lambda: robot.state.v_m_s > 0.29, 5.0)
+        assert robot.state.omega_rad_s == pytest.approx(math.radians(11), abs=0.01)  # 11 deg/s
+        assert robot.state.moving
+        # The SIP odometry follows the emulator's truth (within one SIP of travel).
+        x, y, theta = emulator.true_pose()
+        state = robot.state
+        assert math.hypot(state.x_m - x, state.y_m - y) < 0.05
+        assert abs(state.theta_rad - theta) < 0.05
+        assert state.sonar and all(0 < r <= 5.0 for r in state.sonar.values())
+    assert wait_until(lambda: not emulator.is_moving(), 5.0)
+    assert not emulator.is_open and not emulator.motors_enabled
+    codes = [c.code for c in emulator.commands_received()]
+    assert codes[-3:] == [codec.Command.STOP, codec.Command.ENABLE, codec.Command.CLOSE]
+
+
+def test_keepalive_keeps_the_watchdog_from_firing(emulator):
+    url = emulator.serve_pty()
+    with arcos.connect(url, **CLIENT) as robot:
+        robot.set_velocity(0.2, 0.0)
+        time.sleep(1.5)  # > 2 watchdog periods with no API call: only keepalives go out
+        assert emulator.counters.watchdog_trips == 0
+        assert emulator.is_moving()
+        pulses = [c for c in emulator.commands_received() if c.code == codec.Command.PULSE]
+        assert len(pulses) >= 4
+        robot.stop()
+        assert wait_until(lambda: not emulator.is_moving())
+
+
+def test_wheel_velocities_move_and_heading(emulator):
+    url = emulator.serve_tcp()
+    with arcos.connect(url, **CLIENT) as robot:
+        robot.set_wheel_velocities(0.2, 0.2)
+        assert wait_until(lambda: robot.state.left_wheel_m_s == pytest.approx(0.2, abs=0.001))
+        robot.stop()
+        assert wait_until(lambda: not emulator.is_moving())
+        robot.set_heading(math.radians(30))
+        assert wait_until(lambda: abs(emulator.true_pose()[2] - math.radians(30)) < 0.02
+                          and not emulator.is_moving(), 8.0)
+        x0, y0, _ = emulator.true_pose()
+        robot.move(0.1)
+        assert wait_until(lambda: not emulator.is_moving()
+                          and emulator.true_pose()[0] - x0 > 0.05, 8.0)
+        x1, y1, _ = emulator.true_pose()
+        assert math.hypot(x1 - x0, y1 - y0) == pytest.approx(0.1, abs=0.01)
+        assert math.atan2(y1 - y0, x1 - x0) == pytest.approx(math.radians(30), abs=0.03)
+
+
+def test_emergency_stop_halts_without_ramp(emulator):
+    with arcos.connect(emulator.serve_tcp(), **CLIENT) as robot:
+        robot.set_velocity(0.5, 0.0)
+        assert wait_until(lambda: emulator.true_velocity()[0] > 0.4)
+        robot.emergency_stop()
+        assert wait_until(lambda: emulator.true_velocity()[0] == 0.0, 1.0, 0.005)
+
+
+def test_out_of_range_velocity_is_refused_by_name(emulator):
+    with arcos.connect(emulator.serve_tcp(), **CLIENT) as robot:
+        with pytest.raises(arcos.ArcosRangeError, match=r"velocity 1500 mm/s .* p3at-sh limit"):
+            robot.set_velocity(1.5, 0.0)
+        with pytest.raises(arcos.ArcosRangeError, match="rotational velocity"):
+            robot.set_velocity(0.0, 10.0)
+        with pytest.raises(arcos.ArcosRangeError, match="VEL2 left"):
+            robot.set_wheel_velocities(3.0, 0.0)
+
+
+def test_baud_rates_are_tried_like_aria():
+    emu = arcos.Emulator(timing=FAST, serial_baud=38400)
+    try:
+        path = emu.serve_pty()
+        with arcos.connect(path, **CLIENT) as robot:
+            assert robot.identity.baudrate == 38400
+            assert robot.wait_for_sip().sip_count >= 1
+        assert emu.counters.line_errors >= 1  # it first tried 9600
+    finally:
+        emu.close()
+
+
+def test_hostbaud_switches_robot_and_port(emulator):
+    path = emulator.serve_pty()
+    with arcos.connect(path, host_baud=38400, **CLIENT) as robot:
+        assert emulator.serial_baud == 38400
+        assert robot.transport.baudrate == 38400 and robot.identity.baudrate == 38400
+        count = robot.state.sip_count
+        assert wait_until(lambda: robot.state.sip_count > count + 3)
+
+
+def test_no_reply_to_sync_names_port_and_rates():
+    emu = arcos.Emulator(ignore_sync=True, pace_output=False)
+    try:
+        path = emu.serve_pty()
+        with pytest.raises(arcos.ArcosSyncError) as caught:
+            arcos.connect(path, baud_rates=[9600, 38400], sync_step_timeout_s=0.1)
+        message = str(caught.value)
+        assert path in message and "9600, 38400 baud" in message
+    finally:
+        emu.close()
+
+
+def test_robot_left_open_by_a_crashed_client_is_closed_and_reopened(emulator):
+    path = emulator.serve_pty()
+    # A "crashed" client: sync + open by hand, then vanish without CLOSE.
+    port = serial.Serial(path, 9600, timeout=0.5)
+    for step in (0, 1, 2):
+        port.write(codec.encode_command(step))
+        time.sleep(0.05)
+    port.write(codec.encode_command(codec.Command.OPEN))
+    assert wait_until(lambda: emulator.is_open)
+    port.close()
+    with arcos.connect(path, **CLIENT) as robot:
+        assert robot.wait_for_sip().sip_count >= 1
+    assert codec.Command.CLOSE in [c.code for c in emulator.commands_received()[:8]]
+
+
+def test_robot_that_stays_open_is_reported():
+    emu = arcos.Emulator(timing=FAST, refuse_close=True)
+    try:
+        path = emu.serve_pty()
+        with arcos.connect(path, **CLIENT):
+            pass  # our CLOSE is refused: the robot stays open, streaming SIPs
+        with pytest.raises(arcos.ArcosAlreadyOpenError, match="robot already open"):
+            arcos.connect(path, **CLIENT)
+    finally:
+        emu.close()
+
+
+def test_unknown_subclass_is_a_config_error():
+    emu = arcos.Emulator(subclass="xyzzy-9", timing=FAST)
+    try:
+        with pytest.raises(arcos.ArcosConfigError, match="'xyzzy-9' is not in the parameter"):
+            arcos.connect(emu.serve_tcp(), **CLIENT)
+    finally:
+        emu.close()
+
+
+def test_lost_link_is_raised_to_the_owner_and_robot_told_to_stop(emulator):
+    faults: list[Exception] = []
+    got_fault = threading.Event()
+
+    def on_fault(error):
+        faults.append(error)
+        got_fault.set()
+
+    robot = arcos.connect(emulator.serve_pty(), on_fault=on_fault, **CLIENT)
+    try:
+        robot.set_velocity(0.2, 0.0)
+        emulator.mute_sips = True  # the robot's transmit line dies
+        assert got_fault.wait(5.0)
+        assert isinstance(faults[0], arcos.ArcosLinkLostError)
+        assert "no SIP for" in str(faults[0])
+        with pytest.raises(arcos.ArcosLinkLostError, match="no SIP"):
+            robot.set_velocity(0.1, 0.0)
+        with pytest.raises(arcos.ArcosLinkLostError):
+            _ = robot.state
+        # The robot still hears us: the client sent STOP on the fault.
+        assert wait_until(lambda: not emulator.is_moving())
+        assert emulator.commands_received()[-1].code == codec.Command.STOP
+    finally:
+        robot.close()
+
+
+def test_unplugging_the_pty_mid_run_is_detected_and_reported(emulator):
+    got_fault = threading.Event()
+    robot = arcos.connect(emulator.serve_pty(), on_fault=lambda e: got_fault.set(), **CLIENT)
+    try:
+        robot.set_velocity(0.2, 0.0)
+        emulator.unplug()
+        assert got_fault.wait(5.0)
+        assert isinstance(robot.fault, arcos.ArcosLinkLostError)
+        assert "went away" in str(robot.fault) or "no SIP" in str(robot.fault)
+        with pytest.raises(arcos.ArcosLinkLostError):
+            robot.stop()
+        # With the cable out, the robot's own watchdog is what stops it.
+        assert wait_until(lambda: emulator.watchdog_tripped, 5.0)
+        assert wait_until(lambda: not emulator.is_moving(), 5.0)
+    finally:
+        robot.close()
+
+
+def test_checksum_storm_is_reported(emulator):
+    got_fault = threading.Event()
+    robot = arcos.connect(emulator.serve_tcp(), on_fault=lambda e: got_fault.set(),
+                          checksum_storm_count=10, **CLIENT)
+    try:
+        good = codec.encode_packet(0x32, bytes(30))
+        corrupted = good[:-1] + bytes([good[-1] ^ 0xFF])
+        emulator.inject(corrupted * 3)  # a few bad packets: counted, not a storm
+        assert wait_until(lambda: robot.decoder.counters.bad_checksums >= 3)
+        assert robot.fault is None
+        emulator.inject(corrupted * 30)
+        assert got_fault.wait(5.0)
+        assert isinstance(robot.fault, arcos.ArcosChecksumStormError)
+        assert "checksum storm" in str(robot.fault)
+    finally:
+        robot.close()
+
+
+def test_garbage_between_packets_loses_nothing(emulator):
+    with arcos.connect(emulator.serve_tcp(), **CLIENT) as robot:
+        start = robot.wait_for_sip().sip_count
+        for _ in range(5):
+            emulator.inject(b"\xfa\x00\xfb\xfa\xfbjunk\x13\x37")
+            robot.wait_for_sip()
+        assert robot.state.sip_count >= start + 5
+        assert robot.decoder.counters.garbage_bytes > 0
+        assert robot.fault is None
+
+
+def test_pushing_into_a_wall_stalls(emulator_with_wall):
+    with arcos.connect(emulator_with_wall.serve_tcp(), **CLIENT) as robot:
+        robot.set_velocity(0.3, 0.0)
+        assert wait_until(lambda: robot.state.stalled, 8.0)
+        state = robot.state
+        assert state.stall.left and state.stall.right
+        assert 0.3 < emulator_with_wall.true_pose()[0] < 0.36  # half-width 0.2525 m from 0.6
+        front = [r for n, r in state.sonar.items() if n in (3, 4)]
+        assert front and min(front) < 0.1
+
+
+@pytest.fixture
+def emulator_with_wall():
+    emu = arcos.Emulator(timing=FAST, scene=Scene(boxes=(Box(0.6, -2.0, 0.8, 2.0),)), **BRISK)
+    yield emu
+    emu.close()
+
+
+def test_reset_odometry_restarts_pose_at_zero(emulator):
+    with arcos.connect(emulator.serve_tcp(), **CLIENT) as robot:
+        robot.set_velocity(0.5, 0.0)
+        assert wait_until(lambda: robot.state.x_m > 0.1)
+        robot.stop()
+        assert wait_until(lambda: not emulator.is_moving())
+        robot.reset_odometry()
+        assert wait_until(lambda: abs(robot.state.x_m) < 1e-3)
+        assert emulator.true_pose()[0] > 0.1  # the world did not move
+
+
+def test_encoder_and_io_requests(emulator):
+    with arcos.connect(emulator.serve_tcp(), **CLIENT) as robot:
+        assert isinstance(robot.request_encoder(1), codec.EncoderPacket)
+        io = robot.request_io(1)
+        assert io is not None and len(io.analog) == 2
+
+
+def test_pose_unwraps_past_15_bits():
+    # Feed SIPs straight into a client that is not running: X goes past 16.38 m and wraps 15 bits.
+    client = arcos.ArcosClient(
+        transport=None, identity=None, params=arcos.params_for("p3at-sh"),
+        options=arcos.ClientOptions(), decoder=codec.PacketDecoder(),
+    )
+    try:
+        for x_raw in (16000, 16383, 16600, 20000, 32767, 100):
+            sip = codec.Sip(0x32, x_raw, 0, 0, 0, 0, 120, 0, 0, 0, 0, ())
+            client._on_sip(sip, time.monotonic())
+        # 16000 +383 +217 +3400 +12767 +101 (32767 -> 0 -> 100)
+        assert client._state.x_m == pytest.approx(32.868)
+        assert client._state.battery_v == pytest.approx(12.0)
+    finally:
+        client._closed = True
