@@ -5,9 +5,13 @@ namespace py = pybind11;
 
 namespace telehaptic::bindings {
 void bind_hunt_crossley(py::module_& m);
+void bind_rt_loop(py::module_& m);
+void bind_falcon(py::module_& m);
 }  // namespace telehaptic::bindings
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "telehaptic C++/Eigen core: real-time loops, estimators, device models";
   telehaptic::bindings::bind_hunt_crossley(m);
+  telehaptic::bindings::bind_rt_loop(m);
+  telehaptic::bindings::bind_falcon(m);
 }

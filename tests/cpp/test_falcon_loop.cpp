@@ -1,0 +1,186 @@
+#include <doctest/doctest.h>
+
+#include <memory>
+
+#include "telehaptic/falcon_loop.hpp"
+#include "telehaptic/sim_falcon.hpp"
+
+using namespace telehaptic;
+
+namespace {
+
+struct Rig {
+  explicit Rig(const SimFalconConfig& sim_config = SimFalconConfig{})
+      : sim(sim_config),
+        loop(make_config(), std::make_unique<SimFalconChannel>(sim)) {
+    loop.on_start();
+  }
+  static FalconLoopConfig make_config() {
+    FalconLoopConfig c;
+    c.rt.priority = 0;
+    c.rt.lock_memory = false;
+    c.k_p = 2.0;
+    return c;
+  }
+  // Ticks on this thread, 1 ms apart in loop time.
+  void ticks(int n) {
+    for (int i = 0; i < n; ++i) {
+      TickInfo info;
+      info.tick = tick;
+      info.period_s = 0.001;
+      info.nominal_period_s = 0.001;
+      info.wake_ns = 1'000'000'000 + static_cast<std::int64_t>(tick) * 1'000'000;
+      loop.run_one_tick(info);
+      ++tick;
+    }
+  }
+  SimFalcon sim;
+  FalconLoop loop;
+  std::uint64_t tick = 0;
+};
+
+struct CountingHook final : FalconTickHook {
+  void on_sensed(const FalconTickState& state, FalconLoop& loop) noexcept override {
+    ++sensed;
+    last_selection = state.selection;
+    last_increments = state.increments;
+    loop.grasp_mailbox().post(post_force_n, state.time_ns);
+  }
+  void on_rendered(const FalconTickState&, FalconLoop&) noexcept override { ++rendered; }
+  int sensed = 0, rendered = 0;
+  std::uint8_t last_selection = 0;
+  std::array<double, 4> last_increments{};
+  double post_force_n = 0.0;
+};
+
+}  // namespace
+
+TEST_CASE("falcon loop: warm device, position at the centre, green LED, zero law pushes nothing") {
+  Rig rig;
+  rig.ticks(20);
+  const FalconTickState s = rig.loop.snapshot();
+  CHECK(s.homed);
+  CHECK(s.fk_converged);
+  CHECK(s.position_m[2] == doctest::Approx(0.11).epsilon(0.002));
+  CHECK(s.leds == falcon::kLedGreen);
+  CHECK_FALSE(s.homing_bit);
+  CHECK(s.motor_counts == std::array<std::int16_t, 3>{0, 0, 0});
+  CHECK(s.missed_replies == 0);
+  CHECK(s.replies >= 19);
+}
+
+TEST_CASE("falcon loop: spring law pulls the grip toward its anchor through the emulator") {
+  Rig rig;
+  rig.sim.set_hand_attached(false);
+  ForceLawConfig law;
+  law.kind = ForceLawKind::kSpringDamper;
+  law.anchor_m = {0.0, 0.0, 0.13};
+  law.stiffness_n_per_m = 300.0;
+  law.damping_n_s_per_m = 3.0;
+  rig.loop.set_force_law(law);
+  rig.ticks(1500);
+  const FalconTickState s = rig.loop.snapshot();
+  CHECK(s.position_m[2] == doctest::Approx(0.13).epsilon(0.02));
+  CHECK(rig.sim.state().position_m[2] == doctest::Approx(0.13).epsilon(0.02));
+}
+
+TEST_CASE("falcon loop: not homed means zero torque, homing bit and red LED until homed") {
+  SimFalconConfig cold;
+  cold.cold_start = true;
+  Rig rig(cold);
+  // Load the emulator's firmware by hand (the Python driver does this over the tty).
+  const std::uint8_t hello[] = {0x0A, 0x43, 0x0D, 0x41};
+  rig.sim.receive(hello, 4, 0);
+  std::vector<std::uint8_t> image(falcon::kFirmwareBytes, 0x33);
+  rig.sim.receive(image.data(), image.size(), 1);
+  std::vector<std::uint8_t> sink(65536);
+  rig.sim.take_output(sink.data(), sink.size());
+  ForceLawConfig law;
+  law.kind = ForceLawKind::kSpringDamper;
+  law.stiffness_n_per_m = 1000.0;
+  rig.loop.set_force_law(law);
+  rig.ticks(50);
+  FalconTickState s = rig.loop.snapshot();
+  CHECK_FALSE(s.homed);
+  CHECK(s.homing_bit);
+  CHECK(s.leds == falcon::kLedRed);
+  CHECK(s.motor_counts == std::array<std::int16_t, 3>{0, 0, 0});
+  rig.sim.script_homing_motion(1.0);
+  rig.ticks(1500);
+  s = rig.loop.snapshot();
+  CHECK(s.homed);
+  CHECK(s.leds == falcon::kLedGreen);
+  CHECK(s.position_m[2] == doctest::Approx(0.11).epsilon(0.01));
+}
+
+TEST_CASE("falcon loop: grip buttons toggle the selection and eq. 5 accumulates k_p dz") {
+  Rig rig;
+  CountingHook hook;
+  rig.loop.add_hook(hook);
+  rig.ticks(5);
+  // Press and release F1's button (minus) and F3's (plus): both selected.
+  rig.sim.set_hand({0.0, 0.0, 0.11}, falcon::kButtonMinus | falcon::kButtonPlus);
+  rig.ticks(10);
+  rig.sim.set_hand({0.0, 0.0, 0.11}, 0);
+  rig.ticks(10);
+  CHECK(rig.loop.snapshot().selection == 0b0101);
+  CHECK(hook.last_selection == 0b0101);
+  rig.loop.reset_increments();
+  rig.ticks(1);
+  const double z0 = rig.loop.snapshot().position_m[2];
+  rig.sim.set_hand_script({{0.0, {0.0, 0.0, 0.11}, 0}, {0.5, {0.0, 0.0, 0.13}, 0}});
+  rig.ticks(1500);
+  const FalconTickState s = rig.loop.snapshot();
+  const double dz = s.position_m[2] - z0;
+  CHECK(dz > 0.015);
+  CHECK(s.increments[kF1] == doctest::Approx(2.0 * dz).epsilon(1e-6));
+  CHECK(s.increments[kF3] == doctest::Approx(2.0 * dz).epsilon(1e-6));
+  CHECK(s.increments[kF2] == 0.0);
+  CHECK(s.raw_increments_m[kF1] == doctest::Approx(dz).epsilon(1e-6));
+  CHECK(hook.sensed == hook.rendered);
+  CHECK(hook.last_increments[kF1] == s.increments[kF1]);
+  // Pressing F1 again releases it.
+  rig.sim.set_hand({0.0, 0.0, 0.13}, falcon::kButtonMinus);
+  rig.ticks(10);
+  rig.sim.set_hand({0.0, 0.0, 0.13}, 0);
+  rig.ticks(10);
+  CHECK(rig.loop.snapshot().selection == 0b0100);
+}
+
+TEST_CASE("falcon loop: the grasp law renders the hook's posted force along z") {
+  Rig rig;
+  CountingHook hook;
+  hook.post_force_n = 2.0;
+  rig.loop.add_hook(hook);
+  ForceLawConfig law;
+  law.kind = ForceLawKind::kGraspFeedback;
+  law.grasp_gain = 1.0;
+  rig.loop.set_force_law(law);
+  rig.ticks(100);
+  const FalconTickState s = rig.loop.snapshot();
+  CHECK(s.force_n[2] == doctest::Approx(2.0).epsilon(1e-6));
+  CHECK(std::abs(s.force_n[0]) < 1e-9);
+  CHECK_FALSE(s.grasp_stale);
+  CHECK(rig.sim.state().motor_force_n[2] == doctest::Approx(2.0).epsilon(0.05));
+}
+
+TEST_CASE("falcon loop: a silent device is a comm fault and the force goes to zero") {
+  Rig rig;
+  ForceLawConfig law;
+  law.kind = ForceLawKind::kSpringDamper;
+  law.anchor_m = {0.0, 0.0, 0.14};
+  law.stiffness_n_per_m = 100.0;
+  rig.loop.set_force_law(law);
+  rig.ticks(100);
+  CHECK(rig.loop.snapshot().motor_counts != std::array<std::int16_t, 3>{0, 0, 0});
+  // A device that stops answering: a Falcon without firmware ignores nVent frames.
+  SimFalconConfig cold;
+  cold.cold_start = true;
+  Rig silent(cold);
+  silent.loop.set_force_law(law);
+  silent.ticks(100);
+  const FalconTickState s = silent.loop.snapshot();
+  CHECK(s.comm_fault);
+  CHECK(s.missed_replies >= 99);
+  CHECK(s.motor_counts == std::array<std::int16_t, 3>{0, 0, 0});
+}
