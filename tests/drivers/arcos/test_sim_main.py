@@ -1,0 +1,39 @@
+"""`telehaptic sim arcos` as a standalone program: serves until signalled, then exits 0."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+
+import pytest
+from telehaptic.drivers import arcos
+
+
+@pytest.mark.parametrize("mode", ["pty", "tcp"])
+def test_sim_serves_a_driver_and_stops_on_signal(mode):
+    where = ["--pty"] if mode == "pty" else ["--tcp", "127.0.0.1:0"]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "telehaptic", "sim", "arcos", *where, "--sip-period", "0.05"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        url = process.stdout.readline().strip()
+        assert url.startswith("/dev/") if mode == "pty" else url.startswith("tcp://127.0.0.1:")
+        with arcos.connect(url, sync_step_timeout_s=0.5) as robot:
+            assert robot.identity.subclass == "p3at-sh"
+            assert robot.wait_for_sip(2.0).battery_v > 12
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=10) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def test_sim_rejects_a_bad_tcp_address():
+    result = subprocess.run(
+        [sys.executable, "-m", "telehaptic", "sim", "arcos", "--tcp", "nonsense"],
+        capture_output=True, text=True, timeout=30,
+    )
+    assert result.returncode != 0 and "HOST:PORT" in result.stderr
