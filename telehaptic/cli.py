@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 SIM_DEVICES: dict[str, tuple[str, str]] = {
     "arcos": ("telehaptic.drivers.arcos.sim_main", "Pioneer 3-AT + Arm (ARCOS), TCP or pty"),
     "barretthand": ("telehaptic.drivers.barretthand.sim_main", "BarrettHand emulator on a pty"),
+    "sidewinder": ("telehaptic.drivers.sidewinder.sim_main",
+                   "SideWinder FF2 emulator: serve on hid+udp, or a spring-wall demo"),
 }
 
 

@@ -6,6 +6,7 @@ That is why HID devices do not use the byte-stream `drivers.transport`.
 URLs:
     hid://045e:001b        the first device with that vendor:product ID (hex), through hidapi
     hid:///dev/hidraw3     a hidraw node (or any hidapi path) directly
+    hid+udp://HOST:PORT    an emulator served by `telehaptic sim sidewinder --serve` (udp.py)
 
 Reports always travel with the report ID as their first byte (as hidapi and hidraw want them,
 for devices with numbered reports).
@@ -274,5 +275,10 @@ class MockHidTransport(HidTransport):
 
 
 def open_hid(url: str) -> HidTransport:
-    """Open a hidapi transport from a `hid://` URL."""
+    """Open a transport from `hid://VID:PID`, `hid:///dev/hidrawN` or `hid+udp://HOST:PORT`."""
+    if url.startswith("hid+udp:"):
+        from .udp import UdpHidTransport, parse_udp_url
+
+        host, port = parse_udp_url(url)
+        return UdpHidTransport(host, port)
     return HidapiTransport(parse_hid_url(url))

@@ -246,7 +246,7 @@ class StickModel:
 
     travel_m: float = 0.05  # grip travel from centre to end stop
     mass_kg: float = 0.15  # effective moving mass at the grip
-    damping_n_s_per_m: float = 1.0  # viscous friction of gearbox and gimbal
+    damping_n_s_per_m: float = 2.0  # viscous friction of gearbox and gimbal
     max_force_n: float = 2.0  # motor force at full scale (10000) at the grip
 
 
