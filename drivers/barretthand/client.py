@@ -633,6 +633,8 @@ class RealTimeLoop:
         self.last: RealTimeFeedback | None = None
         self._reported: dict[int, int] = {}  # LFDP base: last reported position per motor
         self._has_control = self.layout.control_size > 0
+        # LCPG gains sent when a cycle gives none (100: the emulator's nominal tracking).
+        self.gains: list[int] = [100] * len(config.motors)
 
     # context manager: leave RealTime whatever happens inside
     def __enter__(self) -> RealTimeLoop:
@@ -682,6 +684,10 @@ class RealTimeLoop:
         velocities = self._velocity_map(velocities_rad_s)
         raw_velocities = [self._velocity_raw(m, velocities.get(m, 0.0)) for m in self.config.motors]
         header = ("C" if feedback else "c") if self._has_control else "A" if feedback else "a"
+        if gains is None:
+            gains = self.gains
+        if torques is None:
+            torques = [0] * len(self.config.motors)  # no torque unless asked for
         block = self.layout.pack_control(header, raw_velocities, gains, torques)
         reply = self._exchange(block, self.layout.feedback_size if feedback else 1)
         self.cycles += 1
@@ -709,12 +715,12 @@ class RealTimeLoop:
         return result
 
     def exit(self) -> None:
-        """Zero velocities, then ^C; the hand prompts and is back in supervisory mode."""
+        """Zero velocities and torques, then ^C; the hand prompts, back in supervisory mode."""
         if not self.active:
             return
         try:
             if self._has_control:
-                self.cycle(feedback=False)
+                self.cycle(feedback=False, torques=[0] * len(self.config.motors))
         finally:
             self.active = False
             self.hand.transport.write(ABORT)

@@ -350,3 +350,36 @@ def test_calibration_gain_fit():
     assert fitted.force_n(1, 2300) == pytest.approx(4.5)
     with pytest.raises(ValueError, match="every reading equals S0"):
         calibration.with_gain_from_loads(1, [2000, 2000], [1.0, 2.0])
+
+
+@pytest.mark.parametrize("emulator", [{"object": "tin_box", "model": "bh8-262"}],
+                         indirect=True)
+def test_torque_control_limits_the_grasp_force(emulator):
+    fields = LoopFields(velocity=False, torque=True, strain=True, absolute_position=True)
+    with _connect(emulator) as hand:
+        hand.initialize()
+        with hand.realtime(RealTimeConfig.uniform("G", fields)) as loop:
+            assert loop.layout.control_size == 6  # 3 x s16
+            unloaded = [loop.cycle(torques=[0, 0, 0]).strain_counts for _ in range(3)]
+            hand.calibration = hand.calibration.with_zero_from_samples(unloaded)
+            for _ in range(200):
+                feedback = loop.cycle(torques=[500, 500, 500])
+            # LCT 500 -> 7.5 N fingertip limit in the emulator's motor model.
+            forces = emulator.truth().contact_forces_n
+            assert all(f == pytest.approx(7.5, rel=1e-3) for f in forces.values())
+            # Through eq. 6 after zeroing: the gauges' 3 % gain error and a 0.15 N count.
+            assert all(f == pytest.approx(7.5, abs=0.4)
+                       for f in feedback.fingertip_forces_n.values())
+
+
+@pytest.mark.parametrize("emulator", [{"model": "bh8-262"}], indirect=True)
+def test_proportional_gain_zero_holds_the_finger(emulator):
+    fields = LoopFields(velocity=True, proportional_gain=True, strain=False,
+                        absolute_position=True)
+    with _connect(emulator) as hand:
+        hand.initialize()
+        with hand.realtime(RealTimeConfig.uniform("12", fields)) as loop:
+            for _ in range(30):
+                feedback = loop.cycle([0.5, 0.5], gains=[0, 100])
+            assert feedback.positions_counts[1] == 0  # no gain, no torque: it stays
+            assert feedback.positions_counts[2] > 500
