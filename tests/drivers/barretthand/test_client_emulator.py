@@ -150,6 +150,8 @@ def test_abort_stops_a_running_motion(emulator):
         hand.initialize()  # 0.2 s from the power-up position at real speed
         hand.set_properties("G", MCV=16)  # slowest: 1 count per ms, 17.5 s to close
         pending = hand.close_fingers("G", wait=False)
+        # The prompt timeout is sized to the motion: 17500 counts at 1 count per ms.
+        assert pending.timeout_s > 1.5 * 17.5
         with pytest.raises(BarrettHandError, match="still running"):
             hand.command("VERS")
         # Wait until the finger moves, in the emulator's truth, then ^C.
@@ -383,3 +385,54 @@ def test_proportional_gain_zero_holds_the_finger(emulator):
                 feedback = loop.cycle([0.5, 0.5], gains=[0, 100])
             assert feedback.positions_counts[1] == 0  # no gain, no torque: it stays
             assert feedback.positions_counts[2] > 500
+
+
+def test_garbage_in_realtime_is_named_and_the_line_resynchronises():
+    port = PtyPort()
+    done = threading.Event()
+
+    def fake_hand():
+        pending, in_loop = b"", False
+        while not done.is_set():
+            pending += port.read(256, 0.05)
+            while pending:
+                if in_loop:
+                    if pending[:1] == b"\x03":
+                        in_loop, pending = False, pending[1:]
+                        port.write(b"\n\r=> ")
+                    elif pending[:1] == b"C" and len(pending) >= 5:
+                        pending = pending[5:]
+                        port.write(b"#garbage")  # not "*", not an ERR line
+                    else:
+                        break
+                    continue
+                if pending[:1] == b"\x03":
+                    pending = pending[1:]
+                    port.write(b"\n\r=> ")
+                    continue
+                if b"\r" not in pending:
+                    break
+                line, _, pending = pending.partition(b"\r")
+                if line == b"VERS":
+                    port.write(b"VERS\n\rBH8-262 Firmware Version 4.43\n\r=> ")
+                elif line.startswith(b"FGET"):
+                    port.write(line + b"\n\r0 0 0 0\n\r=> ")
+                elif line == b"LOOP":
+                    in_loop = True
+                    port.write(b"LOOP*")
+                else:
+                    port.write(line + b"\n\r=> ")
+
+    thread = threading.Thread(target=fake_hand, daemon=True)
+    thread.start()
+    try:
+        with barretthand.connect(port.path) as hand:
+            loop = hand.realtime()
+            with pytest.raises(barretthand.ProtocolError, match=r"starts with b'#'.*left RealTime"):
+                loop.cycle([0.1, 0.1, 0.1, 0.1])
+            assert not loop.active
+            assert hand.command("VERS").text.startswith("BH8-262")
+    finally:
+        done.set()
+        thread.join(5.0)
+        port.close()
