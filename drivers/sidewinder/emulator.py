@@ -195,9 +195,12 @@ class _ReportView:
         return self.physical(bits, name) * 10.0**exponent
 
     def encode(self, values: dict[str, int]) -> bytes:
+        """Build a report; names this device's descriptor lacks are left out."""
         bits = self.report_id
         for name, value in values.items():
-            item = self.items[name]
+            item = self.items.get(name)
+            if item is None:
+                continue
             bits |= (value & ((1 << item.size) - 1)) << item.bit
         return bits.to_bytes(self.size, "little")
 
@@ -385,6 +388,19 @@ class SidewinderEmulator:
         return max(self.ram_pool_size - used, 0)
 
     @property
+    def stick_position(self) -> tuple[float, float]:
+        """Where the stick is, normalised -1..1 per axis (x right, y toward the user)."""
+        with self.lock:
+            return (self.position[0], self.position[1])
+
+    @property
+    def rendered_force_n(self) -> tuple[float, float]:
+        """The motors' force at the grip in newtons (`force` is the same in 0..+-10000)."""
+        with self.lock:
+            return (self.force[0] / 10000.0 * self.stick.max_force_n,
+                    self.force[1] / 10000.0 * self.stick.max_force_n)
+
+    @property
     def playing(self) -> list[int]:
         return sorted(b for b, e in self.effects.items() if e.playing)
 
@@ -490,12 +506,17 @@ class SidewinderEmulator:
                     f"Set Effect declares {declared} for block {effect.block_index}, "
                     f"created as {effect.effect_type}"
                 )
-            effect.duration_s = view.seconds(bits, "Duration")
-            effect.gain = view.physical(bits, "Gain")
-            effect.start_delay_s = view.seconds(bits, "Start Delay") or 0.0
-            effect.axes = (bool(view.raw(bits, "X")), bool(view.raw(bits, "Y")))
-            effect.direction_enabled = bool(view.raw(bits, "Direction Enable"))
-            effect.direction_deg = view.physical(bits, "Ordinal 1") / 100.0
+            has = view.items.__contains__  # optional fields a PID device may leave out
+            effect.duration_s = view.seconds(bits, "Duration") if has("Duration") else None
+            effect.gain = view.physical(bits, "Gain") if has("Gain") else 10000.0
+            if has("Start Delay"):
+                effect.start_delay_s = view.seconds(bits, "Start Delay") or 0.0
+            effect.axes = (bool(view.raw(bits, "X")) if has("X") else True,
+                           bool(view.raw(bits, "Y")) if has("Y") else False)
+            if has("Direction Enable"):
+                effect.direction_enabled = bool(view.raw(bits, "Direction Enable"))
+            if has("Ordinal 1"):
+                effect.direction_deg = view.physical(bits, "Ordinal 1") / 100.0
             effect.configured = True
         elif name == "Set Condition Report":
             effect = self._effect(view, bits, name)
@@ -544,7 +565,8 @@ class SidewinderEmulator:
                     for other in self.effects.values():
                         if other is not effect:
                             self._set_playing(other, False)
-                effect.loop_count = view.logical(bits, "Loop Count")
+                effect.loop_count = (view.logical(bits, "Loop Count")
+                                     if "Loop Count" in view.items else 1)
                 effect.started_at_s = self.now_s
                 self._set_playing(effect, True)
         elif name == "PID Block Free Report":

@@ -19,7 +19,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from telehaptic.drivers.hid import RawBits, ReportDescriptor, ReportError, ReportLayout, Slot
+from telehaptic.drivers.hid import RawBits, ReportDescriptor, ReportLayout, Slot
 from telehaptic.drivers.hid.descriptor import Field
 from telehaptic.drivers.hid.usages import PAGE_GENERIC_DESKTOP, PAGE_ORDINAL, PAGE_PID, usage
 
@@ -484,7 +484,7 @@ class PidReports:
         layout = self.block_load_layout
         bits = layout.check(report)
         ebi = layout.slot(EFFECT_BLOCK_INDEX).decode(bits)
-        status_slot = layout.slot(BLOCK_LOAD_STATUS_CHOICE)
+        status_slot = layout.slot(BLOCK_LOAD_STATUS)
         chosen = status_slot.selected_usage(status_slot.decode(bits))
         status = BlockLoadStatus(chosen) if chosen in BlockLoadStatus._value2member_map_ else None
         pool_slot = self._optional_slot(layout, RAM_POOL_AVAILABLE)
@@ -512,8 +512,3 @@ class PidReports:
     def block_load_id(self) -> int:
         return self.block_load_layout.report_id
 
-
-BLOCK_LOAD_STATUS_CHOICE = BlockLoadStatus.SUCCESS  # a usage inside the status selector
-
-# Keep ReportError importable from here: callers catch it for malformed replies.
-__all__ += ["ReportError"]

@@ -106,6 +106,8 @@ def test_dead_band_shifts_the_equilibrium_under_a_push(rig, dead_band):
     expected = 0.2 + dead_band / 10000 + push_n / (0.8 * model.max_force_n)
     assert emulator.position[0] == pytest.approx(expected, abs=0.02)
     assert emulator.force[0] == pytest.approx(-push_n / model.max_force_n * 10000, rel=0.02)
+    assert emulator.rendered_force_n[0] == pytest.approx(-push_n, rel=0.02)  # balances the hand
+    assert emulator.stick_position[0] == emulator.position[0]
 
 
 def test_play_stop_free_constant_force_with_envelope(rig):
