@@ -14,12 +14,15 @@ from collections.abc import Sequence
 # command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "estimate": ("telehaptic.estimate", "run the Hunt-Crossley stiffness estimator demo"),
+    "calibrate": ("telehaptic.calibrate", "guided device calibration (falcon, ...)"),
 }
 
 # `telehaptic sim DEVICE`: device -> (module with add_arguments/main, one-line help)
 SIM_DEVICES: dict[str, tuple[str, str]] = {
     "arcos": ("telehaptic.drivers.arcos.sim_main", "Pioneer 3-AT + Arm (ARCOS), TCP or pty"),
     "barretthand": ("telehaptic.drivers.barretthand.sim_main", "BarrettHand emulator on a pty"),
+    "falcon": ("telehaptic.drivers.falcon.sim_main",
+               "Novint Falcon emulator on a pty (--cold: just plugged in)"),
     "sidewinder": ("telehaptic.drivers.sidewinder.sim_main",
                    "SideWinder FF2 emulator: serve on hid+udp, or a spring-wall demo"),
 }

@@ -1,0 +1,54 @@
+"""Novint Falcon: discovery, firmware loading, homing, and the hand-off to the C++ 1 kHz loop.
+
+The frame codec, kinematics, force laws, the loop and the emulator are C++ (telehaptic.core);
+this package is the Python side that gets a real (or emulated) Falcon ready for them.
+"""
+
+from telehaptic.drivers.falcon.device import DeviceReport, Falcon, HomingReport
+from telehaptic.drivers.falcon.discovery import (
+    FALCON_PRODUCT_ID,
+    FALCON_VENDOR_ID,
+    FalconPortInfo,
+    find_falcon,
+    find_falcons,
+    set_latency_timer,
+)
+from telehaptic.drivers.falcon.errors import (
+    FalconError,
+    FalconNotFoundError,
+    FalconNotHomedError,
+    FalconPermissionError,
+    FirmwareEchoMismatchError,
+    FirmwareFileError,
+    FirmwareLoadError,
+)
+from telehaptic.drivers.falcon.firmware import (
+    FirmwareLoadReport,
+    load_firmware,
+    read_firmware_image,
+)
+from telehaptic.drivers.falcon.sim import SimFalconPty, SimulatedOperator
+
+__all__ = [
+    "FALCON_PRODUCT_ID",
+    "FALCON_VENDOR_ID",
+    "DeviceReport",
+    "Falcon",
+    "FalconError",
+    "FalconNotFoundError",
+    "FalconNotHomedError",
+    "FalconPermissionError",
+    "FalconPortInfo",
+    "FirmwareEchoMismatchError",
+    "FirmwareFileError",
+    "FirmwareLoadError",
+    "FirmwareLoadReport",
+    "HomingReport",
+    "SimFalconPty",
+    "SimulatedOperator",
+    "find_falcon",
+    "find_falcons",
+    "load_firmware",
+    "read_firmware_image",
+    "set_latency_timer",
+]

@@ -1,0 +1,41 @@
+"""Errors of the Falcon driver: each names what was wrong and what to do about it."""
+
+from __future__ import annotations
+
+
+class FalconError(RuntimeError):
+    """Base class of every Falcon driver error."""
+
+
+class FalconNotFoundError(FalconError):
+    """No Falcon (USB 0403:cb48) is attached, or it is attached but has no tty."""
+
+
+class FalconPermissionError(FalconError, PermissionError):
+    """The Falcon's tty or latency timer exists but this user may not open it."""
+
+
+class FirmwareFileError(FalconError):
+    """The user-supplied firmware image is missing, unreadable or the wrong size."""
+
+
+class FirmwareLoadError(FalconError):
+    """The loader never answered, or every attempt at loading the image failed."""
+
+
+class FirmwareEchoMismatchError(FirmwareLoadError):
+    """The loader echoed a block differently from what was sent."""
+
+    def __init__(self, message: str, *, offset: int, sent: bytes, echoed: bytes) -> None:
+        super().__init__(message)
+        self.offset = offset
+        self.sent = sent
+        self.echoed = echoed
+
+
+class FalconNotHomedError(FalconError):
+    """Homing did not complete (or a loop was asked for before homing)."""
+
+    def __init__(self, message: str, *, homed_axes: int = 0) -> None:
+        super().__init__(message)
+        self.homed_axes = homed_axes

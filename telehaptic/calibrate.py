@@ -1,0 +1,31 @@
+"""`telehaptic calibrate DEVICE`: guided calibration, one sub-command per device.
+
+Devices register in CALIBRATE_DEVICES (device -> (module with add_arguments/main, help)), the
+same shape as the CLI's own tables, so `joystick`, `camera`, `arm`, `hand` can join `falcon`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+CALIBRATE_DEVICES: dict[str, tuple[str, str]] = {
+    "falcon": (
+        "telehaptic.drivers.falcon.calibrate",
+        "Novint Falcon: load firmware, guide homing (LED red -> green), report the workspace "
+        "centre and encoder readings",
+    ),
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    devices = parser.add_subparsers(dest="device", metavar="DEVICE", required=True)
+    for name, (module_name, help_text) in CALIBRATE_DEVICES.items():
+        sub = devices.add_parser(name, help=help_text, description=help_text)
+        module = importlib.import_module(module_name)
+        module.add_arguments(sub)
+        sub.set_defaults(calibrate_handler=module.main)
+
+
+def main(args: argparse.Namespace) -> int:
+    return int(args.calibrate_handler(args) or 0)
