@@ -694,6 +694,9 @@ class Emulator:
                 data = link.read(tick_s)
             except OSError:
                 data = None
+            if data and self.pace_output and isinstance(link, _PtyLink):
+                # The client's bytes took their line time to arrive, too.
+                time.sleep(len(data) * 10 / self.serial_baud)
             now = time.monotonic()
             outgoing: list[bytes] = []
             with self._lock:
@@ -747,11 +750,12 @@ class Emulator:
             # The client listens at another rate: it receives framing garbage.
             packet = bytes(b ^ 0x5A for b in packet)
         if self.pace_output and baud is not None:
-            # A UART at serial_baud sends 10 bits per byte; wait for the line to be free.
+            # A UART at serial_baud needs 10 bits per byte: the packet's last byte reaches the
+            # client only after the line was free and the whole packet went out.
             now = time.monotonic()
-            if self._line_free_at > now:
-                time.sleep(self._line_free_at - now)
-            self._line_free_at = max(now, self._line_free_at) + len(packet) * 10 / self.serial_baud
+            delivered_at = max(now, self._line_free_at) + len(packet) * 10 / self.serial_baud
+            time.sleep(max(0.0, delivered_at - now))
+            self._line_free_at = delivered_at
         try:
             link.write(packet)
         except OSError as error:

@@ -12,7 +12,7 @@ from telehaptic.drivers import arcos
 from telehaptic.drivers.arcos import codec
 from telehaptic.drivers.arcos.emulator import Box, Scene
 
-FAST = arcos.EmulatorTiming(sip_period_s=0.05, watchdog_s=0.6, arm_power_settle_s=0.1,
+FAST = arcos.EmulatorTiming(sip_period_s=0.1, watchdog_s=0.6, arm_power_settle_s=0.1,
                             arm_init_s=0.05, arm_check_s=0.05)
 BRISK = {"trans_accel_mm_s2": 1500.0, "rot_accel_deg_s2": 600.0, "rot_vel_max_deg_s": 200.0}
 CLIENT = {"lost_link_s": 1.0, "keepalive_period_s": 0.15, "sync_step_timeout_s": 0.3}
@@ -42,20 +42,24 @@ def test_connect_drive_and_close_leaves_the_robot_stopped(emulator, transport):
         if transport == "pty":
             assert robot.identity.baudrate == 9600
         assert robot.config is not None and robot.config.subtype == "p3at-sh"
-        state = robot.wait_for_sip()
-        assert state.motors_enabled and state.battery_v == pytest.approx(13.0, abs=0.1)
+        assert wait_until(lambda: robot.state.motors_enabled)  # ENABLE 1 went out in connect()
+        assert robot.state.battery_v == pytest.approx(13.0, abs=0.1)
         robot.set_velocity(0.3, 0.2)
         assert wait_until(lambda: robot.state.v_m_s > 0.29, 5.0)
         assert robot.state.omega_rad_s == pytest.approx(math.radians(11), abs=0.01)  # 11 deg/s
         assert robot.state.moving
-        # The SIP odometry follows the emulator's truth (within one SIP of travel).
+        # Once stopped, the SIP odometry agrees with the emulator's truth.
+        robot.stop()
+        assert wait_until(lambda: not emulator.is_moving(), 5.0)
+        robot.wait_for_sip()
+        state = robot.wait_for_sip()
         x, y, theta = emulator.true_pose()
-        state = robot.state
-        assert math.hypot(state.x_m - x, state.y_m - y) < 0.05
-        assert abs(state.theta_rad - theta) < 0.05
+        assert x > 0.03 and theta > 0.02
+        assert math.hypot(state.x_m - x, state.y_m - y) < 0.002
+        assert abs(state.theta_rad - theta) < 0.002
         assert state.sonar and all(0 < r <= 5.0 for r in state.sonar.values())
-    assert wait_until(lambda: not emulator.is_moving(), 5.0)
-    assert not emulator.is_open and not emulator.motors_enabled
+    assert wait_until(lambda: not emulator.is_open, 5.0)
+    assert not emulator.is_moving() and not emulator.motors_enabled
     codes = [c.code for c in emulator.commands_received()]
     assert codes[-3:] == [codec.Command.STOP, codec.Command.ENABLE, codec.Command.CLOSE]
 
@@ -303,3 +307,15 @@ def test_pose_unwraps_past_15_bits():
         assert client._state.battery_v == pytest.approx(12.0)
     finally:
         client._closed = True
+
+
+def test_closing_while_moving_stops_the_robot(emulator):
+    robot = arcos.connect(emulator.serve_pty(), **CLIENT)
+    robot.set_velocity(0.4, 0.3)
+    assert wait_until(lambda: emulator.true_velocity()[0] > 0.3)
+    robot.close()
+    assert wait_until(lambda: not emulator.is_open and not emulator.is_moving(), 5.0)
+    assert not emulator.motors_enabled and emulator.counters.watchdog_trips == 0
+    codes = [c.code for c in emulator.commands_received()]
+    assert codes[-3:] == [codec.Command.STOP, codec.Command.ENABLE, codec.Command.CLOSE]
+    assert emulator.commands_received()[-2].argument == 0  # ENABLE 0
