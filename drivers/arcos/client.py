@@ -294,6 +294,10 @@ class ArcosClient:
             raise ArcosRangeError(f"BUMPSTALL mode {mode} is not 0..3")
         self.send(Command.BUMPSTALL, mode)
 
+    def set_e_stall(self, enabled: bool) -> None:
+        """E_STALL: whether the motor-power (e-stop) state is reported as a stall."""
+        self.send(Command.E_STALL, 1 if enabled else 0)
+
     def request_encoder(self, mode: int = 1, timeout_s: float = 1.0) -> codec.EncoderPacket | None:
         """ENCODER 1 (once, waits and returns it), 2 (continuous) or 0 (off)."""
         if mode not in (0, 1, 2):

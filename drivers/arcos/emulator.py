@@ -588,6 +588,7 @@ class Emulator:
         self.io_mode = 0
         self.stall_left = self.stall_right = False
         self.bumpstall_mode = 0
+        self.e_stall_enabled = False
 
     # -- serving ----------------------------------------------------------------------------
 
@@ -860,6 +861,8 @@ class Emulator:
         elif code == _HOSTBAUD:
             if iarg in _BAUD_BY_HOSTBAUD_CODE:
                 self.serial_baud = _BAUD_BY_HOSTBAUD_CODE[iarg]
+        elif code == _E_STALL:
+            self.e_stall_enabled = bool(iarg)
         elif code == _E_STOP:
             self._halt_setpoints()
             self._v_mm_s = self._w_deg_s = 0.0  # no deceleration ramp

@@ -12,10 +12,10 @@ from telehaptic.drivers import arcos
 from telehaptic.drivers.arcos import codec
 from telehaptic.drivers.arcos.emulator import Box, Scene
 
-FAST = arcos.EmulatorTiming(sip_period_s=0.1, watchdog_s=0.6, arm_power_settle_s=0.1,
+FAST = arcos.EmulatorTiming(sip_period_s=0.1, watchdog_s=1.0, arm_power_settle_s=0.1,
                             arm_init_s=0.05, arm_check_s=0.05)
 BRISK = {"trans_accel_mm_s2": 1500.0, "rot_accel_deg_s2": 600.0, "rot_vel_max_deg_s": 200.0}
-CLIENT = {"lost_link_s": 1.0, "keepalive_period_s": 0.15, "sync_step_timeout_s": 0.3}
+CLIENT = {"lost_link_s": 1.5, "keepalive_period_s": 0.15, "sync_step_timeout_s": 0.3}
 
 
 def wait_until(predicate, timeout_s: float = 5.0, step_s: float = 0.02) -> bool:
@@ -68,11 +68,11 @@ def test_keepalive_keeps_the_watchdog_from_firing(emulator):
     url = emulator.serve_pty()
     with arcos.connect(url, **CLIENT) as robot:
         robot.set_velocity(0.2, 0.0)
-        time.sleep(1.5)  # > 2 watchdog periods with no API call: only keepalives go out
+        time.sleep(2.2)  # > 2 watchdog periods with no API call: only keepalives go out
         assert emulator.counters.watchdog_trips == 0
         assert emulator.is_moving()
         pulses = [c for c in emulator.commands_received() if c.code == codec.Command.PULSE]
-        assert len(pulses) >= 4
+        assert len(pulses) >= 8
         robot.stop()
         assert wait_until(lambda: not emulator.is_moving())
 
