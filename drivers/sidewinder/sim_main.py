@@ -99,3 +99,9 @@ def _demo(args: argparse.Namespace, stop: threading.Event) -> int:
             if elapsed >= duration:
                 break
     return 0
+
+
+if __name__ == "__main__":  # also runnable alone: python -m telehaptic.drivers.sidewinder.sim_main
+    _parser = argparse.ArgumentParser(prog="telehaptic sim sidewinder", description=__doc__)
+    add_arguments(_parser)
+    raise SystemExit(main(_parser.parse_args()))

@@ -62,9 +62,18 @@ def test_no_server_is_reported():
         parse_udp_url("hid+udp://nohost")
 
 
+def test_sim_command_is_registered():
+    from telehaptic.cli import SIM_DEVICES
+
+    assert SIM_DEVICES["sidewinder"][0] == "telehaptic.drivers.sidewinder.sim_main"
+
+
 def test_sim_command_serves_in_another_process():
+    # The module `telehaptic sim sidewinder` runs, started alone so that this test does not
+    # depend on every other command importing cleanly.
     process = subprocess.Popen(
-        [sys.executable, "-m", "telehaptic", "sim", "sidewinder", "--serve", "--duration", "30"],
+        [sys.executable, "-m", "telehaptic.drivers.sidewinder.sim_main", "--serve",
+         "--duration", "30"],
         stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     try:
