@@ -43,3 +43,11 @@ def main(args: argparse.Namespace) -> int:
     finally:
         emulator.close()
     return 0
+
+
+if __name__ == "__main__":  # `python -m telehaptic.drivers.barretthand.sim_main --pty ...`
+    import sys
+
+    _parser = argparse.ArgumentParser(prog="barretthand-sim", description=__doc__)
+    add_arguments(_parser)
+    sys.exit(main(_parser.parse_args()))

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """BarrettHand over a pty: supervisory round trip and sustained RealTime cycle rate.
 
-The emulator runs in its own process (`telehaptic sim barretthand --pty`), charging the line's
-byte time (10 bits per byte at the current baud), so the figures are what a real serial line
-allows plus the software cost. Each figure is printed next to the line-rate bound for the same
+The emulator runs in its own process (`python -m telehaptic.drivers.barretthand.sim_main
+--pty`, the module behind `telehaptic sim barretthand`), charging the line's byte time (10 bits
+per byte at the current baud), so the figures are what a real serial line allows plus the
+software cost. Each figure is printed next to the line-rate bound for the same
 bytes, and next to the same exchange with pacing off (the software floor, measured in this run).
 
 Line-rate bounds:
@@ -28,13 +29,17 @@ BITS_PER_BYTE = 10
 
 
 def start_emulator(model: str, pace: bool) -> tuple[subprocess.Popen, str]:
-    command = [sys.executable, "-m", "telehaptic", "sim", "barretthand", "--pty", "--model",
-               model, "--object", "tennis_ball", "--strain-noise", "0"]
+    # The sim module itself (what `telehaptic sim barretthand` runs), without the whole CLI.
+    command = [sys.executable, "-m", "telehaptic.drivers.barretthand.sim_main", "--pty",
+               "--model", model, "--object", "tennis_ball", "--strain-noise", "0"]
     if not pace:
         command.append("--no-pace")
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     assert process.stdout is not None
-    return process, process.stdout.readline().strip()
+    path = process.stdout.readline().strip()
+    if not path:
+        raise SystemExit(f"emulator did not start (exit code {process.wait()})")
+    return process, path
 
 
 def supervisory_rtt_s(hand: barretthand.BarrettHand, count: int) -> tuple[float, int, int]:
