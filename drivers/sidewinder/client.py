@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field
 
 from telehaptic.drivers.hid import ReportDescriptor, ReportError
 from telehaptic.drivers.hid.transport import (
@@ -66,8 +66,13 @@ class Effect:
 
     joystick: Joystick
     block_index: int
-    definition: EffectDefinition
+    definition: EffectDefinition  # as uploaded
     playing: bool = False
+    conditions: list[Condition] = field(default_factory=list)  # current, per axis
+
+    def __post_init__(self) -> None:
+        if not self.conditions:
+            self.conditions = list(self.definition.conditions)
 
     @property
     def effect_type(self) -> EffectType:
@@ -256,9 +261,7 @@ class Joystick:
         with self._lock:
             self._check_live(effect)
             self._write(self.reports.set_condition(effect.block_index, axis, condition))
-            conditions = list(effect.definition.conditions)
-            conditions[axis] = condition
-            effect.definition = replace(effect.definition, conditions=tuple(conditions))
+            effect.conditions[axis] = condition
 
     def _free(self, effect: Effect) -> None:
         with self._lock:
@@ -296,16 +299,18 @@ class Joystick:
 
     def set_spring_walls(self, x: Condition, y: Condition) -> None:
         """Both axes of the wall at once: two Set Condition reports once the wall exists."""
-        x.validate()
-        y.validate()
+        # No separate validate(): set_condition range-checks every field and names it.
         with self._lock:
             if self.wall is None:
                 self._ensure_wall([x, y])
             else:
                 reports, block = self.reports, self.wall.block_index
-                self._write(reports.set_condition(block, 0, x))
-                self._write(reports.set_condition(block, 1, y))
-                self.wall.definition = replace(self.wall.definition, conditions=(x, y))
+                # Both reports first: a bad Y must not leave a half-updated wall.
+                x_report = reports.set_condition(block, 0, x)
+                y_report = reports.set_condition(block, 1, y)
+                self._write(x_report)
+                self._write(y_report)
+                self.wall.conditions[0], self.wall.conditions[1] = x, y
                 self._start_wall_if_stopped()
             self._wall_conditions = [x, y]
 

@@ -15,6 +15,7 @@ from telehaptic.drivers.sidewinder import (
     EffectUploadError,
     Envelope,
     Joystick,
+    ParameterRangeError,
     PoolFullError,
     SidewinderEmulator,
 )
@@ -68,6 +69,12 @@ def test_spring_wall_upload_and_in_place_update(rig):
     transport.sent.clear()
     joystick.set_spring_walls(wall(100), wall(200))
     assert [r[0] for _, r in transport.sent] == [0x03, 0x03]
+    assert joystick.wall.conditions == [wall(100), wall(200)]
+    # A bad parameter on one axis sends nothing: no half-updated wall.
+    transport.sent.clear()
+    with pytest.raises(ParameterRangeError, match="negative_coefficient = -10001"):
+        joystick.set_spring_walls(wall(300), Condition(0, 0, -10001))
+    assert transport.sent == [] and joystick.wall.conditions == [wall(100), wall(200)]
 
 
 def test_spring_wall_pulls_stick_to_offset_and_dead_band_holds_it(rig):
