@@ -185,7 +185,7 @@ class ObjectTracker:
         mask = self.segmenter.mask(image_bgr)
         if self._kernel is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
-        count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         candidates = [
             i for i in range(1, count) if stats[i, cv2.CC_STAT_AREA] >= self.config.min_area_px
         ]
@@ -200,11 +200,14 @@ class ObjectTracker:
         confidence = min(1.0, fill / 0.8) * (0.6 if touches else 1.0)
         if confidence < self.config.min_confidence:
             return self._miss()
-        distance = distance_from_width(w, self.config.object_width_m, k.focal_px)
+        width = (
+            float(w) if left or right else _subpixel_width(image_bgr, labels, chosen, x, y, w, h)
+        )
+        distance = distance_from_width(width, self.config.object_width_m, k.focal_px)
         obs = Observation(
             found=True,
             centre_px=(float(centroids[chosen, 0]), float(centroids[chosen, 1])),
-            width_px=float(w),
+            width_px=width,
             height_px=float(h),
             area_px=area,
             bbox_px=(x, y, w, h),
@@ -241,6 +244,54 @@ class ObjectTracker:
         self.frames_since_seen += 1
         self._previous = None  # re-acquire over the whole image
         return Observation(found=False)
+
+
+def _subpixel_width(
+    image_bgr: np.ndarray, labels: np.ndarray, index: int, x: int, y: int, w: int, h: int
+) -> float:
+    """The blob's width with its edge pixels counted by how much of them the object covers.
+
+    A thresholded mask counts a column as soon as the object covers enough of it, which makes
+    widths about a pixel too large (3 % of the distance at 40 px). Edge pixels mix object and
+    table colours linearly, so a pixel's coverage is its projection onto the line from the
+    background colour (just outside the blob) to the object colour (inside). Per row in the
+    middle half of the blob: the columns strictly between its first and last mask pixels, plus
+    the coverage of those two and of their outer neighbours; the median over rows.
+    """
+    width_img = labels.shape[1]
+    c0, c1 = x - 2, x + w + 2
+    if c0 < 0 or c1 > width_img:
+        return float(w)
+    r0, r1 = y + h // 4, y + h - h // 4
+    if r1 <= r0:
+        r0, r1 = y, y + h
+    mask = labels[r0:r1, c0:c1] == index
+    pixels = image_bgr[r0:r1, c0:c1].astype(np.float32)
+    if not mask.any():
+        return float(w)
+    foreground = np.median(pixels[mask], axis=0)
+    ring = np.concatenate([pixels[:, :2].reshape(-1, 3), pixels[:, -2:].reshape(-1, 3)])
+    background = np.median(ring, axis=0)
+    contrast = foreground - background
+    denominator = float(contrast @ contrast)
+    if denominator < 400.0:  # under 20 grey levels of contrast: coverage would be noise
+        return float(w)
+    coverage = np.clip(((pixels - background) @ contrast) / denominator, 0.0, 1.0)
+    rows = np.flatnonzero(mask.any(axis=1))
+    m = mask[rows]
+    cov = coverage[rows]
+    first = m.argmax(axis=1)
+    last = m.shape[1] - 1 - m[:, ::-1].argmax(axis=1)
+    idx = np.arange(len(rows))
+    cols = m.shape[1]
+    row_widths = (
+        (last - first - 1)
+        + cov[idx, first]
+        + cov[idx, last]
+        + cov[idx, np.maximum(first - 1, 0)]
+        + cov[idx, np.minimum(last + 1, cols - 1)]
+    )
+    return float(np.median(row_widths))
 
 
 def draw_overlay(

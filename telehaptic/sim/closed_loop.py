@@ -56,7 +56,13 @@ def run_guided_trial(
     frame_rate_hz: float = 30.0,
     substeps: int = 6,
     touch_distance_m: float = 0.03,
+    arm_feedback: bool = True,
 ) -> TrialResult:
+    """Run one guided trial for `duration_s` of simulated time.
+
+    With `arm_feedback` the controller is told where the arm actually is (in stick units); without
+    it, it assumes the arm is where the stick points, as a system with open-loop servos must.
+    """
     pipeline = GuidancePipeline(tracker, controller)
     zones = controller.config.zones
     cx, cy = scene.intrinsics.centre_px
@@ -71,9 +77,8 @@ def run_guided_trial(
         t = i * frame_s
         pose = rig.pose()
         truth = scene.truth(pose)
-        out = pipeline.process(
-            scene.render(pose), tuple(operator.position_di), rig.stick_equivalent_di()
-        )
+        arm = rig.stick_equivalent_di() if arm_feedback else None
+        out = pipeline.process(scene.render(pose), tuple(operator.position_di), arm)
         true_error = math.hypot(truth.centre_px[0] - cx, truth.centre_px[1] - cy)
         if out.state in APPROACH_STATES and math.isnan(centering_time):
             centering_time = t

@@ -35,7 +35,7 @@ class CameraPose:
         position = np.asarray(self.position_m, dtype=float).reshape(3)
         rotation = np.asarray(self.rotation, dtype=float).reshape(3, 3)
         if (
-            not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6)
+            float(np.abs(rotation.T @ rotation - np.eye(3)).max()) > 1e-6
             or np.linalg.det(rotation) < 0
         ):
             raise ValueError(
@@ -54,6 +54,26 @@ class CameraPose:
         y_axis = np.array([s, -c, 0.0])
         z_axis = np.array([0.0, 0.0, -1.0])
         return cls(np.array([x_m, y_m, height_m]), np.column_stack([x_axis, y_axis, z_axis]))
+
+    @classmethod
+    def look_at(
+        cls,
+        eye_m: tuple[float, float, float],
+        target_m: tuple[float, float, float],
+        image_up_world: tuple[float, float, float] = (0.0, 1.0, 0.0),
+    ) -> CameraPose:
+        """Optical axis from `eye_m` through `target_m`; image up as close to the given world
+        direction as the axis allows."""
+        eye = np.asarray(eye_m, dtype=float)
+        z_axis = np.asarray(target_m, dtype=float) - eye
+        z_axis /= np.linalg.norm(z_axis)
+        up = np.asarray(image_up_world, dtype=float)
+        x_axis = np.cross(-up, z_axis)  # x = y cross z, with image y roughly -up
+        if np.linalg.norm(x_axis) < 1e-9:
+            raise ValueError("image-up direction is parallel to the optical axis")
+        x_axis /= np.linalg.norm(x_axis)
+        y_axis = np.cross(z_axis, x_axis)
+        return cls(eye, np.column_stack([x_axis, y_axis, z_axis]))
 
     def to_camera(self, points_world_m: np.ndarray) -> np.ndarray:
         """(N, 3) world points -> (N, 3) camera-frame points."""
@@ -139,7 +159,8 @@ class Scene:
         h, w = self.intrinsics.height_px, self.intrinsics.width_px
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
-        self._illumination = (1.0 - self.lighting.gradient * r2)[..., None].astype(np.float32)
+        illumination = (1.0 - self.lighting.gradient * r2).astype(np.float32)
+        self._illumination = cv2.merge([illumination] * 3)
         # Pixel noise drawn fresh every frame is the renderer's main cost; a small bank of
         # independent noise fields, picked at random per frame, looks the same to a tracker.
         self._noise_bank = self._rng.normal(0.0, self.lighting.pixel_noise, (4, h, w, 3)).astype(
@@ -212,10 +233,12 @@ class Scene:
         if not noise:
             return canvas
         gain = 1.0 + self.lighting.gain_jitter * self._rng.standard_normal()
-        image = canvas.astype(np.float32) * (self._illumination * gain)
+        image = cv2.multiply(canvas, self._illumination, scale=gain, dtype=cv2.CV_32F)
         if self.lighting.pixel_noise > 0:
-            image += self._noise_bank[self._rng.integers(len(self._noise_bank))]
-        return np.clip(image, 0, 255).astype(np.uint8)
+            cv2.add(image, self._noise_bank[self._rng.integers(len(self._noise_bank))], dst=image)
+        out = np.empty(canvas.shape, dtype=np.uint8)
+        cv2.convertScaleAbs(np.maximum(image, 0.0, out=image), dst=out)  # saturates at 255
+        return out
 
     def _shade(self, colour_bgr: tuple[int, int, int], normal: np.ndarray) -> tuple[float, ...]:
         lambert = max(0.0, float(normal @ self._light))
@@ -240,12 +263,43 @@ class Scene:
         polygon = _clip_near(pose.to_camera(face_world))
         if len(polygon) < 3:
             return
-        uv = self.project(polygon, self._fine)
+        uv = _inset(self.project(polygon, self._fine), 0.5)
         # Keep the fixed-point coordinates well inside int32 for faces that graze the near plane.
         limit = 8.0 * max(self._fine.width_px, self._fine.height_px)
         uv = np.clip(uv, -limit, limit)
         points = np.round(uv * _SUBPIXEL_SCALE).astype(np.int32)
         cv2.fillPoly(canvas, [points], colour, lineType=cv2.LINE_8, shift=_SUBPIXEL_BITS)
+
+
+def _inset(polygon_px: np.ndarray, distance_px: float) -> np.ndarray:
+    """Move each edge of a convex polygon inwards by `distance_px`.
+
+    OpenCV rounds vertices to whole pixels and fills the boundary pixels too, so a filled
+    polygon is a pixel wider and taller than its outline; insetting by half a pixel makes the
+    filled area match the geometric one (widths unbiased, which the distance estimate needs).
+    """
+    n = len(polygon_px)
+    edges = np.roll(polygon_px, -1, axis=0) - polygon_px
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    if n < 3 or np.any(lengths < 1e-9):
+        return polygon_px
+    x, y = polygon_px[:, 0], polygon_px[:, 1]
+    area2 = float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    if abs(area2) < 1e-9:
+        return polygon_px
+    sign = 1.0 if area2 > 0 else -1.0
+    # Left normal (-ey, ex) points inside for a polygon with positive signed area.
+    normals = sign * np.column_stack([-edges[:, 1], edges[:, 0]]) / lengths[:, None]
+    out = np.empty_like(polygon_px)
+    for i in range(n):
+        n_prev, n_next = normals[i - 1], normals[i]
+        bisector = n_prev + n_next
+        cos_half = float(np.hypot(*bisector)) / 2.0
+        if cos_half < 0.3:  # a very sharp corner: do not let its miter run away
+            out[i] = polygon_px[i] + distance_px * n_next
+            continue
+        out[i] = polygon_px[i] + distance_px * bisector / (2.0 * cos_half * cos_half)
+    return out
 
 
 def _clip_near(polygon_camera_m: np.ndarray) -> np.ndarray:
@@ -290,10 +344,13 @@ def render_chessboard(
                 texture[y0 : y0 + texel_per_square, x0 : x0 + texel_per_square] = 0
     metres_per_texel = square_m / texel_per_square
     # texel (tx, ty) -> world (x, y, 0); the board's first inner corner is at world (0, 0).
+    # Texel centres are at integer coordinates, so a square's edge lies half a texel before
+    # its first texel's centre.
+    corner_texel = margin + texel_per_square - 0.5
     world_from_texel = np.array(
         [
-            [metres_per_texel, 0.0, -(margin + texel_per_square) * metres_per_texel],
-            [0.0, metres_per_texel, -(margin + texel_per_square) * metres_per_texel],
+            [metres_per_texel, 0.0, -corner_texel * metres_per_texel],
+            [0.0, metres_per_texel, -corner_texel * metres_per_texel],
             [0.0, 0.0, 1.0],
         ]
     )

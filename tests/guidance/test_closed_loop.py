@@ -1,0 +1,114 @@
+"""Closed loop in pure simulation: rendered gripper camera -> tracker -> guidance controller ->
+simulated operator on the stick -> kinematic gripper camera commanded every 200 ms.
+
+The ground truth (where the object really projects, how far it really is) is the scene's, not
+the tracker's."""
+
+from __future__ import annotations
+
+import pytest
+from telehaptic.drivers.camera import PinholeIntrinsics
+
+from telehaptic.guidance.controller import ControllerConfig, GuidanceController
+from telehaptic.guidance.law import CameraToJoystick
+from telehaptic.guidance.tracker import ColourModel, ObjectTracker, SalientSegmenter, TrackerConfig
+from telehaptic.sim.closed_loop import run_guided_trial
+from telehaptic.sim.operator import OperatorConfig, SimulatedOperator
+from telehaptic.sim.rig import KinematicGripperCamera, RigConfig
+from telehaptic.sim.scene import Box, Scene
+
+K = PinholeIntrinsics.seed()
+WIDTH_M = 0.025
+RED = (30, 40, 200)
+RED_MODEL = ColourModel(hue_centre=178.0, hue_half_width=10.0, saturation_min=100, value_min=50)
+TOUCH_M = 0.03  # the gripper's fingers reach 3 cm ahead of the camera
+
+
+def trial(
+    start,
+    *,
+    seed=1,
+    segmenter=None,
+    sigma=0.5,
+    approach=True,
+    duration_s=7.0,
+    arm_feedback=True,
+    target_xy=(0.0, 0.0),
+):
+    scene = Scene(
+        K,
+        Box(target_xy, (WIDTH_M, WIDTH_M, WIDTH_M), RED),
+        clutter=[Box((0.09, 0.06), (0.015, 0.015, 0.015), (200, 120, 40))],
+        seed=seed,
+    )
+    rig_config = RigConfig()
+    rig = KinematicGripperCamera(rig_config, start)
+    transform = CameraToJoystick.from_arm_geometry(
+        K.focal_px, (rig_config.metres_per_di_lateral, rig_config.metres_per_di_lateral)
+    )
+    config = ControllerConfig(
+        centre_px=K.centre_px, transform=transform, sigma=sigma, approach=approach
+    )
+    controller = GuidanceController(config)
+    tracker = ObjectTracker(K, TrackerConfig(WIDTH_M), segmenter or SalientSegmenter())
+    operator = SimulatedOperator(OperatorConfig(seed=seed))
+    result = run_guided_trial(
+        scene,
+        tracker,
+        controller,
+        operator,
+        rig,
+        duration_s,
+        touch_distance_m=TOUCH_M,
+        arm_feedback=arm_feedback,
+    )
+    return result, config
+
+
+@pytest.mark.parametrize(
+    ("start", "seed", "segmenter"),
+    [
+        pytest.param((0.04, -0.03, 0.30), 1, None, id="salient-right-below"),
+        pytest.param((-0.05, 0.04, 0.35), 3, RED_MODEL, id="colour-left-above"),
+    ],
+)
+def test_centering_then_approaching_ends_in_the_grasp_zone_without_touching(start, seed, segmenter):
+    result, config = trial(start, seed=seed, segmenter=segmenter)
+    zones = config.zones
+    # Centering: completed, and at that moment the object really is inside the centre area.
+    assert result.centering_completed
+    assert result.centering_error_px <= config.centred_enter_px + 1.0
+    assert result.centering_time_s < 4.0
+    # Approaching: ends holding, really inside the grasp zone, never closer than the near limit
+    # by more than the hysteresis, never touching.
+    assert result.approach_completed, result.final_distance_m
+    assert zones.grasp_near_m <= result.final_distance_m <= zones.grasp_far_m
+    assert result.min_distance_m > zones.grasp_near_m - config.zone_hysteresis_m
+    assert not result.touched
+    states = [s.state for s in result.samples]
+    assert states.index("centering") < states.index("approaching") < states.index("hold")
+    # The lateral error stayed below the exit threshold through the approach.
+    approaching = [s for s in result.samples if s.state in ("approaching", "hold")]
+    assert max(s.true_error_px for s in approaching) < config.centred_exit_px
+
+
+def test_divided_force_keeps_a_lagging_arm_stable_where_plain_walls_oscillate():
+    # Without feedback of the arm's actual position the walls are built on the stick, which
+    # runs ahead of the arm (200 ms commands, limited speed): seed section III.C.
+    start = (0.04, -0.03, 0.30)
+    divided, config = trial(start, sigma=0.5, approach=False, duration_s=5.0, arm_feedback=False)
+    plain, _ = trial(start, sigma=1.0, approach=False, duration_s=5.0, arm_feedback=False)
+    after_2s = slice(60, None)  # 30 frames per second
+    divided_worst = max(s.true_error_px for s in divided.samples[after_2s])
+    plain_worst = max(s.true_error_px for s in plain.samples[after_2s])
+    assert divided_worst <= config.centred_enter_px
+    assert divided.final_error_px <= config.centred_enter_px
+    assert plain_worst > 4 * config.centred_enter_px
+
+
+def test_no_target_in_view_means_no_force_and_no_motion():
+    result, _ = trial((0.4, 0.0, 0.30), duration_s=1.0)
+    assert all(s.state == "idle" for s in result.samples)
+    assert all(s.x_wall.is_zero and s.y_wall.is_zero for s in result.samples)
+    last = result.samples[-1].stick_di
+    assert abs(last[0]) < 100 and abs(last[1]) < 100  # only tremor moved the stick

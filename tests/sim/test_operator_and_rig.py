@@ -1,0 +1,103 @@
+"""The simulated operator follows walls; the kinematic gripper camera follows the stick at the
+command rate with limited speed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from telehaptic.guidance.law import AxisWall
+from telehaptic.sim.operator import OperatorConfig, SimulatedOperator
+from telehaptic.sim.rig import KinematicGripperCamera, RigConfig
+
+
+def wall(offset, k=10000, band=100):
+    return AxisWall(offset, k, k, 10000, 10000, band)
+
+
+def run(operator, walls, seconds, dt=0.005):
+    for _ in range(round(seconds / dt)):
+        operator.step(walls, dt)
+    return operator.position_di
+
+
+def test_operator_settles_at_the_dead_band_edge_of_a_wall():
+    op = SimulatedOperator(OperatorConfig(tremor_di=0.0))
+    position = run(op, (wall(3000), wall(-2000)), 3.0)
+    # The stick comes to rest inside each wall's dead band (offset +- 100).
+    assert 2900 <= position[0] <= 3100
+    assert -2100 <= position[1] <= -1900
+    assert run(op, (wall(3000), wall(-2000)), 0.5) == pytest.approx(position)  # at rest
+
+
+def test_operator_without_force_or_intent_stays_put():
+    op = SimulatedOperator(OperatorConfig(tremor_di=0.0), start_di=(500.0, -700.0))
+    assert run(op, (AxisWall.zero(), AxisWall.zero()), 1.0) == pytest.approx([500, -700])
+
+
+def test_operator_own_push_against_a_wall_ends_at_the_force_balance():
+    # Pushing with 1000 units against a k=10000 wall (1 force unit per unit of travel) past the
+    # band edge: the wall's reply grows until it, doubled by the operator's follow gain 1...
+    op = SimulatedOperator(OperatorConfig(tremor_di=0.0, own_push_di=(1000.0, 0.0)))
+    position = run(op, (wall(0), wall(0)), 4.0)
+    # ... balances: wall * (1 + follow_gain) + push = 0 -> wall force -500 -> 500 past the edge.
+    assert position[0] == pytest.approx(600, abs=20)
+    assert position[1] == pytest.approx(0, abs=1)
+
+
+def test_operator_stick_stays_inside_its_travel():
+    op = SimulatedOperator(OperatorConfig(tremor_di=0.0, own_push_di=(10000.0, -10000.0)))
+    assert run(op, (AxisWall.zero(), AxisWall.zero()), 2.0) == pytest.approx([10000, -10000])
+
+
+def test_operator_reaction_delay_postpones_the_active_part():
+    fast = SimulatedOperator(OperatorConfig(tremor_di=0.0, reaction_delay_s=0.0))
+    slow = SimulatedOperator(OperatorConfig(tremor_di=0.0, reaction_delay_s=0.2))
+    walls = (wall(5000, band=0), wall(0, band=0))
+    assert run(fast, walls, 0.1)[0] > run(slow, walls, 0.1)[0] + 200
+
+
+def test_operator_tremor_is_bounded_noise():
+    op = SimulatedOperator(OperatorConfig(tremor_di=50.0, seed=1))
+    trace = [op.step((wall(0), wall(0)), 0.005)[0] for _ in range(2000)]
+    assert 0 < np.std(trace) < 300
+
+
+def test_operator_config_is_validated():
+    with pytest.raises(ValueError, match="admittance"):
+        OperatorConfig(admittance_per_s=0.0)
+
+
+def test_rig_commands_only_every_command_period():
+    rig = KinematicGripperCamera(RigConfig(), (0.0, 0.0, 0.3))
+    for _ in range(40):  # 1 s in 25 ms steps, the stick held at +1000 x
+        rig.step(0.025, (1000.0, 0.0))
+    assert rig.commands_sent == 5  # at t = 0, 0.2, 0.4, 0.6, 0.8
+    assert rig.position_m == pytest.approx([0.015, 0.0, 0.3])  # 1000 * 1.5e-5 m
+
+
+def test_rig_moves_at_limited_speed():
+    rig = KinematicGripperCamera(RigConfig(max_speed_m_s=0.1), (0.0, 0.0, 0.3))
+    rig.step(0.1, (10000.0, 0.0))  # target 15 cm away
+    assert rig.position_m[0] == pytest.approx(0.01)
+
+
+def test_rig_mode_switch_does_not_jump_and_maps_y_to_the_optical_axis():
+    rig = KinematicGripperCamera(RigConfig(), (0.0, 0.0, 0.3))
+    for _ in range(10):
+        rig.step(0.05, (0.0, 2000.0))
+    assert rig.position_m == pytest.approx([0.0, 0.03, 0.3])
+    rig.set_mode(True, (0.0, 2000.0))
+    for _ in range(10):
+        rig.step(0.05, (0.0, 2000.0))
+    assert rig.position_m == pytest.approx([0.0, 0.03, 0.3])  # same stick: no jump
+    for _ in range(20):
+        rig.step(0.05, (0.0, 3000.0))
+    assert rig.position_m == pytest.approx([0.0, 0.03, 0.26])  # 1000 * 4e-5 m down
+    assert rig.stick_equivalent_di() == pytest.approx((0.0, 3000.0))
+
+
+def test_rig_stick_equivalent_reports_where_the_arm_is_not_where_it_goes():
+    rig = KinematicGripperCamera(RigConfig(max_speed_m_s=0.05), (0.0, 0.0, 0.3))
+    rig.step(0.1, (6000.0, 0.0))  # target 9 cm, moved 0.5 cm
+    assert rig.stick_equivalent_di()[0] == pytest.approx(0.005 / 1.5e-5)
