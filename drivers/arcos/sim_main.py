@@ -72,3 +72,9 @@ def main(args: argparse.Namespace) -> int:
             signal.signal(sig, handler)
         emulator.close()
     return 0
+
+
+if __name__ == "__main__":  # python -m telehaptic.drivers.arcos.sim_main --pty
+    _parser = argparse.ArgumentParser(prog="telehaptic sim arcos")
+    add_arguments(_parser)
+    sys.exit(main(_parser.parse_args()))

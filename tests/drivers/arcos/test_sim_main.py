@@ -1,4 +1,9 @@
-"""`telehaptic sim arcos` as a standalone program: serves until signalled, then exits 0."""
+"""`telehaptic sim arcos` as a standalone program: serves until signalled, then exits 0.
+
+The program is started as `python -m telehaptic.drivers.arcos.sim_main` (the same add_arguments
+and main that `telehaptic sim arcos` runs), so that another package's import trouble in the
+shared CLI cannot fail these tests; the registration itself is checked separately.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +14,20 @@ import sys
 import pytest
 from telehaptic.drivers import arcos
 
+SIM_MODULE = "telehaptic.drivers.arcos.sim_main"
+
+
+def test_registered_as_telehaptic_sim_arcos():
+    from telehaptic import cli
+
+    assert cli.SIM_DEVICES["arcos"][0] == SIM_MODULE
+
 
 @pytest.mark.parametrize("mode", ["pty", "tcp"])
 def test_sim_serves_a_driver_and_stops_on_signal(mode):
     where = ["--pty"] if mode == "pty" else ["--tcp", "127.0.0.1:0"]
     process = subprocess.Popen(
-        [sys.executable, "-m", "telehaptic", "sim", "arcos", *where, "--sip-period", "0.05"],
+        [sys.executable, "-m", SIM_MODULE, *where, "--sip-period", "0.05"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
@@ -33,7 +46,7 @@ def test_sim_serves_a_driver_and_stops_on_signal(mode):
 
 def test_sim_rejects_a_bad_tcp_address():
     result = subprocess.run(
-        [sys.executable, "-m", "telehaptic", "sim", "arcos", "--tcp", "nonsense"],
+        [sys.executable, "-m", SIM_MODULE, "--tcp", "nonsense"],
         capture_output=True, text=True, timeout=30,
     )
     assert result.returncode != 0 and "HOST:PORT" in result.stderr
