@@ -15,6 +15,11 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "estimate": ("telehaptic.estimate", "run the Hunt-Crossley stiffness estimator demo"),
     "calibrate": ("telehaptic.calibrate", "guided device calibration (falcon, ...)"),
+    "run": ("telehaptic.run", "run the sessions the config enables (--sim: on the emulators)"),
+    "config": ("telehaptic.config", "print a commented example config, or check one"),
+    "status": ("telehaptic.status", "ask the running daemon for every session's status"),
+    "install-service": ("telehaptic.install_service",
+                        "install the systemd unit, the udev rules and a starter config"),
 }
 
 # `telehaptic sim DEVICE`: device -> (module with add_arguments/main, one-line help)

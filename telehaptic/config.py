@@ -1,0 +1,662 @@
+"""One TOML file -> validated, typed, frozen settings; `telehaptic config`.
+
+Every setting has a default, so `telehaptic run --sim` needs no file. A file only names what it
+changes. Validation happens once, at start: every problem found is reported together, each naming
+the key path, the value found and what was expected. Unknown keys are errors (a typo must not
+silently leave a default in force on a robot).
+
+The schema is the dataclasses below. Each field's metadata carries its documentation, unit and
+range, and the commented example (`telehaptic config --example`) is generated from the same
+metadata, so the example is always complete and always validates (tests check both).
+
+    settings = load_settings("/etc/telehaptic/telehaptic.toml")   # or Settings() for defaults
+    settings.grasp.master.loop_rate_hz                             # 1000.0
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import ipaddress
+import json
+import sys
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on 3.10 only
+    import tomli as tomllib
+
+__all__ = [
+    "ConfigError",
+    "GraspMasterSettings",
+    "GraspSettings",
+    "GraspSlaveSettings",
+    "GuidanceSettings",
+    "PreEstimationSettings",
+    "Problem",
+    "RecordingSettings",
+    "ServiceSettings",
+    "Settings",
+    "example_toml",
+    "load_settings",
+    "parse_address",
+    "settings_from_mapping",
+    "settings_to_dict",
+]
+
+
+# ---------------------------------------------------------------------------------------------
+# errors
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong in a config: where, what was found, what was wanted."""
+
+    key: str  # dotted key path, e.g. "grasp.master.loop_rate_hz"
+    value: Any
+    expected: str
+
+    def __str__(self) -> str:
+        return f"{self.key} = {_show(self.value)}: expected {self.expected}"
+
+
+class ConfigError(ValueError):
+    """Everything wrong with one config source, one problem per line."""
+
+    def __init__(self, problems: list[Problem], source: str = "config") -> None:
+        self.problems = list(problems)
+        self.source = source
+        lines = "\n".join(f"  {p}" for p in self.problems)
+        noun = "problem" if len(self.problems) == 1 else "problems"
+        super().__init__(f"{source}: {len(self.problems)} {noun}:\n{lines}")
+
+
+_MISSING = object()
+
+
+def _show(value: Any) -> str:
+    if value is _MISSING:
+        return "(missing)"
+    if isinstance(value, Mapping):
+        return "{table}"
+    return repr(value) if not isinstance(value, str) else json.dumps(value)
+
+
+# ---------------------------------------------------------------------------------------------
+# field declarations
+
+
+def setting(
+    default: Any,
+    doc: str,
+    *,
+    unit: str | None = None,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    choices: tuple[Any, ...] | None = None,
+    length: tuple[int, ...] | None = None,
+    check: typing.Callable[[Any], str | None] | None = None,
+) -> Any:
+    """A config field: default, one-line doc and constraints (used by validation and example).
+
+    `low`/`high` bound numbers (and every element of a list); `low_open` makes `low` exclusive.
+    `choices` restricts to a set of values. `length` lists the allowed lengths of a list.
+    `check(value)` returns an expectation text when the value is wrong, else None.
+    """
+    meta = {
+        "doc": doc, "unit": unit, "low": low, "high": high, "low_open": low_open,
+        "choices": choices, "length": length, "check": check,
+    }
+    return field(default=default, metadata=meta)
+
+
+def section(cls: type, doc: str) -> Any:
+    return field(default_factory=cls, metadata={"doc": doc, "section": True})
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """"host:port" or "[v6]:port" -> (host, port); raises ValueError with the reason."""
+    if not isinstance(text, str) or ":" not in text:
+        raise ValueError("host:port")
+    if text.startswith("["):
+        host, _, rest = text[1:].partition("]")
+        if not rest.startswith(":"):
+            raise ValueError("[ipv6]:port")
+        port_text = rest[1:]
+    else:
+        host, _, port_text = text.rpartition(":")
+    if not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise ValueError("host:port with a port in 1..65535")
+    return host, int(port_text)
+
+
+def _address_check(value: str) -> str | None:
+    try:
+        host, _ = parse_address(value)
+    except ValueError as exc:
+        return f"an address {exc} (e.g. \"127.0.0.1:47001\")"
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        if not all(part.isalnum() or "-" in part for part in host.split(".")):
+            return "an address whose host is an IP address or a host name"
+    return None
+
+
+def _url_check(value: str) -> str | None:
+    if not value.strip():
+        return "a non-empty device URL or path"
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# the schema
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    status_socket: str = setting(
+        "", "status socket path; empty: $RUNTIME_DIRECTORY/status.sock, else "
+        "/run/telehaptic/status.sock, else a per-user runtime directory",
+    )
+    log_format: str = setting("kv", "log line format on stdout (journald)", choices=("kv", "json"))
+    log_level: str = setting(
+        "info", "least severe log level written", choices=("debug", "info", "warning", "error"),
+    )
+    watchdog: bool = setting(
+        True, "send WATCHDOG=1 at half of $WATCHDOG_USEC while every session is healthy",
+    )
+    unhealthy_fault_s: float = setting(
+        2.0, "a session unhealthy this long is treated as faulted and restarted",
+        unit="s", low=0.0, low_open=True,
+    )
+    supervise_period_s: float = setting(
+        0.05, "how often the supervisor polls every session", unit="s", low=0.001, high=1.0,
+    )
+    restart_backoff_initial_s: float = setting(
+        0.5, "first delay before restarting a faulted session", unit="s", low=0.0,
+    )
+    restart_backoff_max_s: float = setting(
+        30.0, "the restart delay doubles after each failed try up to this", unit="s", low=0.0,
+    )
+    restart_backoff_reset_s: float = setting(
+        10.0, "a session running healthy this long gets its backoff reset", unit="s", low=0.0,
+    )
+    restart_max_attempts: int = setting(
+        0, "consecutive failed restarts before a session is given up; 0: never give up", low=0,
+    )
+    stop_timeout_s: float = setting(
+        5.0, "longest wait for a session's start() or stop()", unit="s", low=0.0, low_open=True,
+    )
+
+    def _problems(self, path: str) -> list[Problem]:
+        if self.restart_backoff_max_s < self.restart_backoff_initial_s:
+            return [Problem(f"{path}.restart_backoff_max_s", self.restart_backoff_max_s,
+                            f"at least restart_backoff_initial_s "
+                            f"({self.restart_backoff_initial_s})")]
+        return []
+
+
+@dataclass(frozen=True)
+class GuidanceSettings:
+    enabled: bool = setting(True, "run the vision-guided arm teleoperation session")
+    camera_device: str = setting("/dev/video0", "gripper camera (V4L2 device)", check=_url_check)
+    camera_width_px: int = setting(320, "camera image width (seed: 320x240)", unit="px",
+                                   low=16, high=7680)
+    camera_height_px: int = setting(240, "camera image height", unit="px", low=16, high=4320)
+    camera_rate_hz: float = setting(30.0, "camera frame rate (seed: about 30 fps)", unit="Hz",
+                                    low=1.0, high=240.0)
+    camera_fov_deg: float = setting(60.0, "camera horizontal field of view", unit="deg",
+                                    low=1.0, high=179.0)
+    target_size_m: float = setting(0.05, "target object's width, for its distance from its "
+                                   "image size", unit="m", low=0.0, low_open=True, high=2.0)
+    target_tracker: str = setting("colour", "how the target is found: an HSV colour box, or the "
+                                  "most salient blob", choices=("colour", "salient"))
+    target_hue: float = setting(0.0, "target hue (OpenCV units, 0..179; red is 0)", low=0.0,
+                                high=179.0)
+    target_hue_half_width: float = setting(10.0, "accepted hue either side of target_hue",
+                                           low=0.0, low_open=True, high=90.0)
+    joystick_url: str = setting("hid://045e:001b", "SideWinder Force Feedback 2 "
+                                "(hid://VID:PID or hid:///dev/hidrawN)", check=_url_check)
+    robot_url: str = setting("/dev/ttyUSB0", "Pioneer 3-AT + arm over ARCOS (serial path, "
+                             "serial://path?baud=N or tcp://host:port)", check=_url_check)
+    arm_command_period_s: float = setting(0.2, "arm command period (seed: 200 ms)", unit="s",
+                                          low=0.05, high=1.5)
+    dead_band_di: int = setting(300, "spring wall dead band", unit="DirectInput units",
+                                low=0, high=10000)
+    sigma: float = setting(0.5, "approach ratio of divided force guidance; 1: plain walls",
+                           low=0.0, low_open=True, high=1.0)
+    alpha_min: float = setting(0.15, "least attraction fraction alpha far from the grasp zone "
+                               "(alpha grows to 1 with the distance)", low=0.0, high=1.0)
+    beta_min: float = setting(0.4, "least repulsion fraction beta too close to the object",
+                              low=0.0, high=1.0)
+    k_high_di: int = setting(10000, "stiff wall coefficient", unit="DirectInput units",
+                             low=0, high=10000)
+    k_low_di: int = setting(2500, "soft wall coefficient", unit="DirectInput units",
+                            low=0, high=10000)
+    saturation_di: int = setting(10000, "force saturation of every wall",
+                                 unit="DirectInput units", low=0, high=10000)
+    grasp_near_m: float = setting(0.06, "grasp zone near limit (closer: repel)", unit="m",
+                                  low=0.0, low_open=True)
+    grasp_far_m: float = setting(0.09, "grasp zone far limit (farther: attract)", unit="m",
+                                 low=0.0, low_open=True)
+    deadman_button: int = setting(0, "joystick button that must be held for the arm to move; "
+                                  "0: none", low=0, high=8)
+
+    def _problems(self, path: str) -> list[Problem]:
+        out = []
+        if self.k_low_di > self.k_high_di:
+            out.append(Problem(f"{path}.k_low_di", self.k_low_di,
+                               f"at most k_high_di ({self.k_high_di})"))
+        if self.grasp_far_m <= self.grasp_near_m:
+            out.append(Problem(f"{path}.grasp_far_m", self.grasp_far_m,
+                               f"more than grasp_near_m ({self.grasp_near_m})"))
+        return out
+
+
+@dataclass(frozen=True)
+class GraspMasterSettings:
+    enabled: bool = setting(True, "run the Falcon master side of the grasp session")
+    falcon_url: str = setting("/dev/falcon0", "Novint Falcon (its FTDI tty; the udev rule "
+                              "names it)", check=_url_check)
+    firmware_path: str = setting("", "Novint nVent firmware image to load at power-up (not "
+                                 "shipped); empty: expect it already loaded")
+    loop_rate_hz: float = setting(1000.0, "Falcon render loop rate", unit="Hz", low=100.0,
+                                  high=4000.0)
+    local_address: str = setting("127.0.0.1:47001", "UDP address the master binds",
+                                 check=_address_check)
+    peer_address: str = setting("127.0.0.1:47002", "UDP address of the slave",
+                                check=_address_check)
+    hmac_key_file: str = setting("", "file holding the link's shared HMAC key; empty: "
+                                 "unauthenticated (loopback only)")
+    link_timeout_s: float = setting(0.1, "no packet from the peer this long: link lost, safe "
+                                    "state", unit="s", low=0.002, high=5.0)
+    mapping: str = setting("object", "motion mapping gain k_p: from the estimated stiffness "
+                           "(seed eq. 4) or constant", choices=("object", "constant"))
+    k_p_range: tuple[float, ...] = setting(
+        (0.02, 5.0), "[min, max] clamp of the object-based k_p", length=(2,), low=0.0,
+        low_open=True,
+    )
+    k_p_constant: float = setting(1.0, "k_p when mapping = \"constant\"", low=0.0,
+                                  low_open=True)
+    force_scale: float = setting(1.0, "rendered Falcon force per newton of averaged fingertip "
+                                 "force", low=0.0)
+    force_limit_n: float = setting(8.0, "largest force the Falcon renders", unit="N", low=0.0,
+                                   high=10.0)
+    deadman_button: str = setting("none", "Falcon grip button that must be held for the hand "
+                                  "to move", choices=("none", "plus", "forward", "centre",
+                                                      "minus"))
+
+    def _problems(self, path: str) -> list[Problem]:
+        low, high = self.k_p_range
+        if low > high:
+            return [Problem(f"{path}.k_p_range", list(self.k_p_range),
+                            "[min, max] with min <= max")]
+        return []
+
+
+@dataclass(frozen=True)
+class PreEstimationSettings:
+    enabled: bool = setting(True, "estimate each finger's Hunt-Crossley parameters by a light "
+                            "pre-contact before the grasp")
+    sample_period_s: float = setting(0.01, "RLS step (seed: 10 ms)", unit="s", low=0.001,
+                                     high=0.1)
+    forgetting_factor: float = setting(1.0, "RLS forgetting factor beta (seed: 1)", low=0.5,
+                                       low_open=True, high=1.0)
+    estimate_exponent: bool = setting(True, "estimate the exponent n online; false: keep fixed_n")
+    fixed_n: float = setting(1.5, "Hunt-Crossley exponent n when not estimated", low=1.0,
+                             high=3.0)
+    contact_force_n: float = setting(0.2, "fingertip force taken as first contact", unit="N",
+                                     low=0.0, low_open=True)
+    peak_force_n: float = setting(2.0, "deepest press of the pre-contact", unit="N",
+                                  low=0.0, low_open=True, high=20.0)
+    duration_s: float = setting(3.0, "length of the pre-contact", unit="s", low=0.1, high=60.0)
+
+    def _problems(self, path: str) -> list[Problem]:
+        if self.contact_force_n >= self.peak_force_n:
+            return [Problem(f"{path}.contact_force_n", self.contact_force_n,
+                            f"less than peak_force_n ({self.peak_force_n})")]
+        return []
+
+
+@dataclass(frozen=True)
+class GraspSlaveSettings:
+    enabled: bool = setting(True, "run the BarrettHand slave side of the grasp session")
+    hand_url: str = setting("serial:///dev/ttyUSB2?baud=38400", "BarrettHand serial port",
+                            check=_url_check)
+    model: str = setting("bh8-280", "BarrettHand model", choices=("bh8-262", "bh8-280"))
+    local_address: str = setting("127.0.0.1:47002", "UDP address the slave binds",
+                                 check=_address_check)
+    peer_address: str = setting("127.0.0.1:47001", "UDP address of the master",
+                                check=_address_check)
+    hmac_key_file: str = setting("", "file holding the link's shared HMAC key; empty: "
+                                 "unauthenticated (loopback only)")
+    strain_zero_counts: tuple[float, ...] = setting(
+        (), "unloaded strain reading S0 of fingers 1, 2, 3 (seed eq. 6); []: the model's "
+        "nominal value", unit="counts", length=(0, 3), low=0.0,
+    )
+    strain_k_f_n_per_count: tuple[float, ...] = setting(
+        (), "strain gain k_f of fingers 1, 2, 3 (seed eq. 6); []: the model's nominal value",
+        unit="N/count", length=(0, 3), low=0.0, low_open=True,
+    )
+    k_e: float = setting(1.0e-4, "seed eq. 4 scale from estimated stiffness to k_p",
+                         unit="m/N", low=0.0, low_open=True)
+    pre_estimation: PreEstimationSettings = section(  # noqa: RUF009 (a default_factory)
+        PreEstimationSettings, "pre-contact stiffness estimation (seed 001, sec. 2)",
+    )
+
+
+@dataclass(frozen=True)
+class GraspSettings:
+    master: GraspMasterSettings = section(  # noqa: RUF009
+        GraspMasterSettings, "grasp master: Novint Falcon rendered at 1 kHz",
+    )
+    slave: GraspSlaveSettings = section(  # noqa: RUF009
+        GraspSlaveSettings, "grasp slave: BarrettHand",
+    )
+
+
+@dataclass(frozen=True)
+class RecordingSettings:
+    enabled: bool = setting(False, "record every session's time series and events to MCAP")
+    directory: str = setting("", "where recordings go; empty: $STATE_DIRECTORY/recordings, "
+                             "else ~/.local/share/telehaptic/recordings")
+    snapshot_rate_hz: float = setting(2.0, "rate of the recorded status snapshots", unit="Hz",
+                                      low=0.0, low_open=True, high=100.0)
+
+
+@dataclass(frozen=True)
+class Settings:
+    service: ServiceSettings = section(  # noqa: RUF009
+        ServiceSettings, "the daemon itself",
+    )
+    guidance: GuidanceSettings = section(  # noqa: RUF009
+        GuidanceSettings, "vision-guided arm teleoperation (seed 000): SideWinder FF2 joystick, "
+        "Pioneer 3-AT + arm, gripper camera",
+    )
+    grasp: GraspSettings = section(  # noqa: RUF009
+        GraspSettings, "stiffness-identifiable grasp teleoperation (seed 001)",
+    )
+    recording: RecordingSettings = section(  # noqa: RUF009
+        RecordingSettings, "MCAP recordings",
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# validation
+
+
+def _is_section(f: dataclasses.Field) -> bool:
+    return bool(f.metadata.get("section"))
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _check_value(hint: Any, meta: Mapping[str, Any], value: Any, key: str) -> tuple[Any, list]:
+    """Validate one leaf value; returns (converted value, problems)."""
+
+    def fail(expected: str) -> tuple[Any, list]:
+        return None, [Problem(key, value, expected)]
+
+    def number_range() -> str:
+        low, high = meta.get("low"), meta.get("high")
+        parts = []
+        if low is not None:
+            parts.append(f"{'>' if meta.get('low_open') else '>='} {low:g}")
+        if high is not None:
+            parts.append(f"<= {high:g}")
+        return " and ".join(parts)
+
+    def in_range(x: float) -> bool:
+        low, high = meta.get("low"), meta.get("high")
+        if low is not None and (x <= low if meta.get("low_open") else x < low):
+            return False
+        return not (high is not None and x > high)
+
+    def scalar(kind: type, x: Any) -> tuple[bool, Any]:
+        # TOML gives bool, int, float, str; bool is an int in Python, so test it first.
+        if kind is bool:
+            return isinstance(x, bool), x
+        if kind is int:
+            return isinstance(x, int) and not isinstance(x, bool), x
+        if kind is float:
+            ok = isinstance(x, (int, float)) and not isinstance(x, bool)
+            return ok and x == x and abs(x) != float("inf"), float(x) if ok else x
+        if kind is str:
+            return isinstance(x, str), x
+        raise TypeError(f"unsupported setting type {kind}")  # a schema bug, not user input
+
+    names = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}
+    unit = f" {meta['unit']}" if meta.get("unit") and meta["unit"] != "counts" else ""
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        element = typing.get_args(hint)[0]
+        lengths = meta.get("length")
+        what = f"a list of {names[element].removeprefix('a ').removeprefix('an ')}s"
+        if lengths:
+            what = f"a list of {' or '.join(str(n) for n in lengths)} numbers"
+        if not isinstance(value, list):
+            return fail(what)
+        if lengths and len(value) not in lengths:
+            return fail(what)
+        items = []
+        for i, item in enumerate(value):
+            ok, converted = scalar(element, item)
+            if not ok or (element in (int, float) and not in_range(converted)):
+                rng = number_range()
+                return None, [Problem(f"{key}[{i}]", item,
+                                      names[element] + (f" {rng}{unit}" if rng else ""))]
+            items.append(converted)
+        return tuple(items), []
+    ok, converted = scalar(hint, value)
+    choices = meta.get("choices")
+    if not ok:
+        if choices:
+            return fail("one of " + ", ".join(_show(c) for c in choices))
+        rng = number_range() if hint in (int, float) else ""
+        return fail(names[hint] + (f" {rng}{unit}" if rng else ""))
+    if choices and converted not in choices:
+        return fail("one of " + ", ".join(_show(c) for c in choices))
+    if hint in (int, float) and not in_range(converted):
+        return fail(f"{names[hint]} {number_range()}{unit}")
+    check = meta.get("check")
+    if check is not None:
+        expected = check(converted)
+        if expected:
+            return fail(expected)
+    return converted, []
+
+
+def _build(cls: type, table: Any, path: str) -> tuple[Any, list[Problem]]:
+    if not isinstance(table, Mapping):
+        return cls(), [Problem(path, table, f"a table [{path}]")]
+    problems: list[Problem] = []
+    hints = _hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in fields:
+            near = _nearest(key, fields)
+            hint = f"; did you mean {near!r}?" if near else ""
+            problems.append(Problem(_join(path, key), table[key],
+                                    f"a known key of [{path or 'top level'}] ("
+                                    f"{', '.join(fields)}){hint}"))
+    values: dict[str, Any] = {}
+    for name, f in fields.items():
+        key = _join(path, name)
+        if name not in table:
+            continue
+        if _is_section(f):
+            values[name], sub = _build(hints[name], table[name], key)
+        else:
+            values[name], sub = _check_value(hints[name], f.metadata, table[name], key)
+        problems.extend(sub)
+    if problems:
+        # Fill in defaults for the bad ones so cross-field checks do not cascade.
+        values = {k: v for k, v in values.items() if v is not None}
+        try:
+            built = cls(**values)
+        except TypeError:
+            built = cls()
+        return built, problems
+    built = cls(**values)
+    extra = getattr(built, "_problems", None)
+    if extra is not None:
+        problems.extend(extra(path))
+    return built, problems
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _nearest(key: str, known: Mapping[str, Any]) -> str | None:
+    import difflib
+
+    matches = difflib.get_close_matches(key, list(known), n=1, cutoff=0.75)
+    return matches[0] if matches else None
+
+
+def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Settings:
+    """Validate an already-parsed TOML document; raises ConfigError listing every problem."""
+    settings, problems = _build(Settings, data, "")
+    if problems:
+        raise ConfigError(problems, source)
+    return settings
+
+
+def load_settings(path: str | Path | None) -> Settings:
+    """Read and validate one TOML file; None gives the defaults (what `--sim` uses)."""
+    if path is None:
+        return Settings()
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError([Problem("(file)", str(path), "an existing TOML file")],
+                          str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([Problem("(syntax)", str(path), f"valid TOML ({exc})")],
+                          str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError([Problem("(file)", str(path), f"a readable UTF-8 file ({exc})")],
+                          str(path)) from None
+    return settings_from_mapping(data, str(path))
+
+
+def settings_to_dict(settings: Any) -> dict[str, Any]:
+    """Settings -> plain dict (lists for tuples), e.g. for JSON or a recording's metadata."""
+    out = {}
+    for f in dataclasses.fields(settings):
+        value = getattr(settings, f.name)
+        if dataclasses.is_dataclass(value):
+            out[f.name] = settings_to_dict(value)
+        elif isinstance(value, tuple):
+            out[f.name] = list(value)
+        else:
+            out[f.name] = value
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the commented example
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a valid TOML basic string
+    if isinstance(value, float):
+        text = repr(value)
+        return text if ("." in text or "e" in text or "inf" in text) else text + ".0"
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return str(value)
+
+
+def _field_comment(f: dataclasses.Field) -> str:
+    meta = f.metadata
+    parts = [meta["doc"]]
+    if meta.get("unit"):
+        parts.append(f"[{meta['unit']}]")
+    if meta.get("choices"):
+        parts.append("(one of " + ", ".join(_toml_value(c) for c in meta["choices"]) + ")")
+    return " ".join(parts)
+
+
+def _example_lines(cls: type, path: str, doc: str) -> list[str]:
+    lines = ["", f"# {doc}", f"[{path}]"]
+    sections = []
+    for f in dataclasses.fields(cls):
+        if _is_section(f):
+            sections.append(f)
+            continue
+        lines.append(f"# {_field_comment(f)}")
+        lines.append(f"{f.name} = {_toml_value(f.default)}")
+    for f in sections:
+        lines.extend(_example_lines(_hints(cls)[f.name], _join(path, f.name), f.metadata["doc"]))
+    return lines
+
+
+def example_toml() -> str:
+    """A commented TOML file setting every key to its default; it validates as it stands."""
+    lines = [
+        "# telehaptic configuration (generated by `telehaptic config --example`).",
+        "# Every key is optional: a missing key keeps the default shown here. Unknown keys are",
+        "# errors. Units are in brackets; forces in newtons, times in seconds.",
+    ]
+    hints = _hints(Settings)
+    for f in dataclasses.fields(Settings):
+        sub = hints[f.name]
+        if all(_is_section(g) for g in dataclasses.fields(sub)):
+            lines.extend(["", f"# {f.metadata['doc']}"])
+            for g in dataclasses.fields(sub):
+                lines.extend(_example_lines(_hints(sub)[g.name], f"{f.name}.{g.name}",
+                                            g.metadata["doc"]))
+        else:
+            lines.extend(_example_lines(sub, f.name, f.metadata["doc"]))
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# `telehaptic config`
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--example", action="store_true",
+                      help="print a commented example with every key at its default")
+    mode.add_argument("--check", metavar="FILE",
+                      help="validate FILE; print every problem, exit 1 if there is one")
+    mode.add_argument("--show", metavar="FILE", nargs="?", const="",
+                      help="print the effective settings of FILE (default: the defaults) as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.example:
+        sys.stdout.write(example_toml())
+        return 0
+    path = args.check if args.check is not None else (args.show or None)
+    try:
+        settings = load_settings(path)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    if args.check is not None:
+        print(f"{args.check}: ok")
+    else:
+        json.dump(settings_to_dict(settings), sys.stdout, indent=2)
+        print()
+    return 0
+

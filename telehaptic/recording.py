@@ -1,0 +1,452 @@
+"""Record a session's time series and events to MCAP; read a recording back into arrays.
+
+One file per session and run (`<directory>/<session>-<UTC time>.mcap`), written with the `mcap`
+package, JSON message encoding, one JSON schema per channel (so Foxglove shows every field with
+its name and unit). Log times are wall-clock nanoseconds; the reader turns them into seconds
+since the recording started.
+
+Channels every recording has (the service writes them):
+- `/events` (`telehaptic.Event`): supervisor and session events: `kind` ("state", "fault",
+  session-defined kinds), `source`, free-form further fields.
+- `/status` (`telehaptic.StatusSnapshot`): the session's `status()` as the supervisor saw it,
+  at `[recording] snapshot_rate_hz`.
+
+Channels a session adds with `add_channel(topic, schema)`, from `SCHEMAS` or its own
+`ChannelSchema`: `telehaptic.LoopTiming`, `telehaptic.Tracker`, `telehaptic.Joystick`,
+`telehaptic.ArmPose`, `telehaptic.Falcon`, `telehaptic.Hand`, `telehaptic.Estimate` (the
+fields are in each schema below and in docs/service.md). A message is checked against its
+schema before it is written: a missing required field or a wrong type raises RecordingError
+naming the topic and the field.
+
+    with Recorder("run.mcap", session="grasp.slave") as rec:
+        rec.add_channel("/estimate", SCHEMAS["telehaptic.Estimate"])
+        rec.write("/estimate", {"finger": 1, "k": 1200.0, ...})
+    series = read_recording("run.mcap").series("/estimate")   # {"t_s": array, "k": array, ...}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "SCHEMAS",
+    "ChannelSchema",
+    "FieldSpec",
+    "Recorder",
+    "Recording",
+    "RecordingError",
+    "read_recording",
+    "recording_directory",
+    "recording_path",
+]
+
+_JSON_TYPES = ("number", "integer", "string", "boolean", "object", "array")
+
+
+class RecordingError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    type: str  # a JSON-schema type: number, integer, string, boolean, object, array
+    description: str
+    unit: str | None = None
+    items: str | None = None  # element type of an array
+    required: bool = True
+
+    def __post_init__(self) -> None:
+        if self.type not in _JSON_TYPES or (self.items and self.items not in _JSON_TYPES):
+            raise ValueError(f"unknown JSON type {self.type!r}/{self.items!r}")
+
+
+def F(type_: str, description: str, unit: str | None = None, items: str | None = None,
+      required: bool = True) -> FieldSpec:
+    return FieldSpec(type_, description, unit, items, required)
+
+
+@dataclass(frozen=True)
+class ChannelSchema:
+    name: str  # e.g. "telehaptic.Falcon"
+    description: str
+    fields: Mapping[str, FieldSpec]
+    additional_properties: bool = False
+
+    def json_schema(self) -> dict[str, Any]:
+        properties = {}
+        for name, spec in self.fields.items():
+            # Non-finite numbers are written as null (JSON has no NaN), hence the null.
+            kind: Any = [spec.type, "null"] if spec.type == "number" else spec.type
+            prop: dict[str, Any] = {"type": kind, "description": spec.description}
+            if spec.unit:
+                prop["description"] += f" [{spec.unit}]"
+                prop["x-unit"] = spec.unit
+            if spec.items:
+                item_kind = [spec.items, "null"] if spec.items == "number" else spec.items
+                prop["items"] = {"type": item_kind}
+            properties[name] = prop
+        return {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": self.name,
+            "description": self.description,
+            "type": "object",
+            "properties": properties,
+            "required": [n for n, s in self.fields.items() if s.required],
+            "additionalProperties": self.additional_properties,
+        }
+
+    def check(self, topic: str, message: Mapping[str, Any]) -> None:
+        for name, spec in self.fields.items():
+            if name not in message:
+                if spec.required:
+                    raise RecordingError(f"{topic}: message lacks required field {name!r} "
+                                         f"({self.name})")
+                continue
+            if not _matches(spec.type, message[name], spec.items):
+                raise RecordingError(
+                    f"{topic}: field {name!r} = {message[name]!r:.60} is not "
+                    f"{spec.type}{f' of {spec.items}' if spec.items else ''} ({self.name})"
+                )
+        if not self.additional_properties:
+            extra = set(message) - set(self.fields)
+            if extra:
+                raise RecordingError(f"{topic}: fields {sorted(extra)} are not in {self.name}")
+
+
+def _matches(kind: str, value: Any, items: str | None = None) -> bool:
+    if kind == "number":
+        return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))
+    if kind == "integer":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == "string":
+        return isinstance(value, str)
+    if kind == "boolean":
+        return isinstance(value, bool)
+    if kind == "object":
+        return isinstance(value, dict)
+    if kind == "array":
+        return isinstance(value, list) and (items is None or all(
+            _matches(items, v) for v in value))
+    return False
+
+
+def _jsonable(value: Any) -> Any:
+    """numpy values -> Python; non-finite floats -> None (JSON has no NaN)."""
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "value") and isinstance(getattr(value, "value", None), (str, int)):
+        return value.value  # enums
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# the schema catalogue
+
+SCHEMAS: dict[str, ChannelSchema] = {s.name: s for s in (
+    ChannelSchema("telehaptic.Event", "a supervisor or session event", {
+        "kind": F("string", "what happened: state, fault, or a session-defined kind"),
+        "source": F("string", "who reports it: supervisor or the session"),
+    }, additional_properties=True),
+    ChannelSchema("telehaptic.StatusSnapshot", "the session's status() as the supervisor saw it", {
+        "state": F("string", "supervisor state of the session (running, backoff, ...)"),
+        "healthy": F("boolean", "the session's healthy() at that moment"),
+        "restarts": F("integer", "restarts so far"),
+        "status": F("object", "the session's own status() dictionary"),
+    }),
+    ChannelSchema("telehaptic.LoopTiming", "one loop's self-measurement", {
+        "loop": F("string", "loop name (falcon, hand, camera, arm, ...)"),
+        "rate_hz": F("number", "measured rate", "Hz"),
+        "period_s": F("number", "nominal period", "s"),
+        "lateness_max_s": F("number", "worst wake-up lateness since the last sample", "s"),
+        "work_max_s": F("number", "worst work time since the last sample", "s"),
+        "overruns": F("integer", "overruns since the loop started"),
+    }),
+    ChannelSchema("telehaptic.Tracker", "gripper camera tracker output, one per frame", {
+        "found": F("boolean", "the target was found in this frame"),
+        "u_px": F("number", "target centre, image column", "px"),
+        "v_px": F("number", "target centre, image row", "px"),
+        "width_px": F("number", "target width in the image", "px"),
+        "distance_to_centre_px": F("number", "target centre to image centre", "px"),
+        "distance_m": F("number", "camera-to-target distance from the image size", "m"),
+        "task_state": F("string", "guidance task state", required=False),
+    }),
+    ChannelSchema("telehaptic.Joystick", "SideWinder stick and the walls it plays", {
+        "x_di": F("number", "stick x", "DirectInput units"),
+        "y_di": F("number", "stick y", "DirectInput units"),
+        "buttons": F("integer", "button bit mask (bit 0 = button 1)"),
+        "wall_offsets_di": F("array", "x and y wall offsets", "DirectInput units", "number"),
+        "force_di": F("array", "x and y force the walls push with", "DirectInput units",
+                      "number"),
+    }),
+    ChannelSchema("telehaptic.ArmPose", "Pioneer arm command and pose", {
+        "joint_angles_rad": F("array", "joint angles 1..5", "rad", "number"),
+        "gripper_xyz_m": F("array", "gripper position in the arm base frame", "m", "number"),
+        "commanded": F("boolean", "this pose was just commanded (else measured)"),
+    }),
+    ChannelSchema("telehaptic.Falcon", "Falcon master state", {
+        "position_m": F("array", "end-effector x, y, z", "m", "number"),
+        "force_n": F("array", "rendered force x, y, z", "N", "number"),
+        "buttons": F("integer", "grip button bits (1 plus, 2 forward, 4 centre, 8 minus)"),
+        "k_p": F("number", "motion mapping gain in force"),
+        "perceived_width_m": F("number", "grip opening the operator feels", "m",
+                               required=False),
+    }),
+    ChannelSchema("telehaptic.Hand", "BarrettHand slave state", {
+        "finger_angles_rad": F("array", "fingers 1, 2, 3 and spread", "rad", "number"),
+        "fingertip_force_n": F("array", "fingers 1, 2, 3 (seed eq. 6)", "N", "number"),
+        "averaged_force_n": F("number", "seed eq. 7", "N"),
+        "object_width_m": F("number", "aperture between the fingertips", "m", required=False),
+    }),
+    ChannelSchema("telehaptic.Estimate", "Hunt-Crossley estimate of one finger", {
+        "finger": F("integer", "finger 1, 2 or 3; 0 for the combined estimate"),
+        "k": F("number", "elastic parameter k (F = k x^n + lambda x^n xdot)"),
+        "lam": F("number", "damping parameter lambda"),
+        "n": F("number", "exponent n"),
+        "stiffness_n_per_m": F("number", "effective stiffness dF/dx at the reference "
+                               "penetration", "N/m"),
+        "k_p": F("number", "motion mapping gain from seed eq. 4"),
+        "samples": F("integer", "samples the estimate rests on"),
+    }, additional_properties=True),
+)}
+
+
+# ---------------------------------------------------------------------------------------------
+# writing
+
+
+def recording_directory(configured: str = "", environ: Mapping[str, str] | None = None) -> Path:
+    """`[recording] directory`, else $STATE_DIRECTORY/recordings, else the XDG data dir."""
+    env = os.environ if environ is None else environ
+    if configured:
+        return Path(configured).expanduser()
+    state = env.get("STATE_DIRECTORY", "").split(":")[0]
+    if state:
+        return Path(state) / "recordings"
+    data = env.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(data) / "telehaptic" / "recordings"
+
+
+def recording_path(directory: Path, session: str, when: datetime | None = None) -> Path:
+    when = when or datetime.now(timezone.utc)
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in session)
+    return directory / f"{safe}-{when.strftime('%Y%m%dT%H%M%S')}Z.mcap"
+
+
+class Recorder:
+    """A session's MCAP file. Thread-safe; every write is schema-checked."""
+
+    EVENTS = "/events"
+    STATUS = "/status"
+
+    def __init__(self, path: str | Path, session: str,
+                 metadata: Mapping[str, Any] | None = None) -> None:
+        from mcap.writer import Writer
+
+        self.path = Path(path)
+        self.session = session
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._stream = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        self._writer = Writer(self._stream)
+        self._writer.start(profile="", library="telehaptic")
+        self._lock = threading.Lock()
+        self._channels: dict[str, tuple[int, ChannelSchema]] = {}
+        self._schema_ids: dict[str, int] = {}
+        self._sequence: dict[str, int] = {}
+        self.start_time_ns = time.time_ns()
+        self.messages_written = 0
+        self._closed = False
+        from telehaptic import __version__
+
+        info = {"session": session, "start_time_ns": str(self.start_time_ns),
+                "telehaptic_version": __version__}
+        for key, value in (metadata or {}).items():
+            info[str(key)] = value if isinstance(value, str) else json.dumps(_jsonable(value))
+        self._writer.add_metadata(name="telehaptic", data=info)
+        self.add_channel(self.EVENTS, SCHEMAS["telehaptic.Event"])
+        self.add_channel(self.STATUS, SCHEMAS["telehaptic.StatusSnapshot"])
+
+    def add_channel(self, topic: str, schema: ChannelSchema) -> None:
+        with self._lock:
+            self._require_open()
+            if topic in self._channels:
+                if self._channels[topic][1] != schema:
+                    raise RecordingError(f"{topic} is already recorded with {schema.name}")
+                return
+            if schema.name not in self._schema_ids:
+                self._schema_ids[schema.name] = self._writer.register_schema(
+                    name=schema.name, encoding="jsonschema",
+                    data=json.dumps(schema.json_schema()).encode(),
+                )
+            channel_id = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=self._schema_ids[schema.name],
+                metadata={"session": self.session},
+            )
+            self._channels[topic] = (channel_id, schema)
+            self._sequence[topic] = 0
+
+    def write(self, topic: str, message: Mapping[str, Any],
+              log_time_ns: int | None = None) -> None:
+        data = _jsonable(message)
+        with self._lock:
+            self._require_open()
+            if topic not in self._channels:
+                raise RecordingError(f"{topic}: no such channel; add_channel() it first "
+                                     f"(have {sorted(self._channels)})")
+            channel_id, schema = self._channels[topic]
+            schema.check(topic, data)
+            stamp = time.time_ns() if log_time_ns is None else int(log_time_ns)
+            self._writer.add_message(
+                channel_id=channel_id, log_time=stamp, publish_time=stamp,
+                sequence=self._sequence[topic], data=json.dumps(data).encode(),
+            )
+            self._sequence[topic] += 1
+            self.messages_written += 1
+
+    def event(self, kind: str, source: str = "session", **fields: Any) -> None:
+        self.write(self.EVENTS, {"kind": kind, "source": source, **fields})
+
+    def status_snapshot(self, snapshot: Mapping[str, Any]) -> None:
+        self.write(self.STATUS, snapshot)
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise RecordingError(f"{self.path}: the recording is closed")
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._writer.finish()
+            finally:
+                self._stream.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# reading
+
+
+@dataclass
+class Recording:
+    path: Path
+    metadata: dict[str, str]
+    schemas: dict[str, dict[str, Any]]  # topic -> JSON schema
+    messages: dict[str, list[tuple[int, dict[str, Any]]]] = field(default_factory=dict)
+
+    @property
+    def session(self) -> str:
+        return self.metadata.get("session", "")
+
+    @property
+    def start_time_ns(self) -> int:
+        if "start_time_ns" in self.metadata:
+            return int(self.metadata["start_time_ns"])
+        firsts = [m[0][0] for m in self.messages.values() if m]
+        return min(firsts) if firsts else 0
+
+    @property
+    def topics(self) -> list[str]:
+        return sorted(self.schemas)
+
+    def series(self, topic: str) -> dict[str, np.ndarray]:
+        """Every field of `topic` as an array (plus `t_s`, seconds since the recording began).
+
+        Numbers -> float arrays (null -> nan), integers and booleans -> their dtype, fixed-length
+        lists -> 2-D arrays, strings and objects -> object arrays.
+        """
+        if topic not in self.schemas:
+            raise KeyError(f"{self.path}: no topic {topic!r} (have {self.topics})")
+        rows = self.messages.get(topic, [])
+        start = self.start_time_ns
+        out: dict[str, np.ndarray] = {
+            "t_s": np.array([(t - start) / 1e9 for t, _ in rows], dtype=float)
+        }
+        properties = self.schemas[topic].get("properties", {})
+        names = list(properties) + sorted({k for _, m in rows for k in m} - set(properties))
+        for name in names:
+            values = [m.get(name) for _, m in rows]
+            kind = properties.get(name, {}).get("type")
+            kind = kind[0] if isinstance(kind, list) else kind
+            out[name] = _column(values, kind)
+        return out
+
+    def events(self, kind: str | None = None) -> list[dict[str, Any]]:
+        start = self.start_time_ns
+        return [{"t_s": (t - start) / 1e9, **m} for t, m in self.messages.get(Recorder.EVENTS, [])
+                if kind is None or m.get("kind") == kind]
+
+
+def _column(values: list[Any], kind: str | None) -> np.ndarray:
+    if kind == "number":
+        return np.array([np.nan if v is None else v for v in values], dtype=float)
+    if kind == "integer" and all(isinstance(v, int) for v in values):
+        return np.array(values, dtype=np.int64)
+    if kind == "boolean" and all(isinstance(v, bool) for v in values):
+        return np.array(values, dtype=bool)
+    if kind == "array":
+        lengths = {len(v) for v in values if isinstance(v, list)}
+        if len(lengths) == 1 and all(isinstance(v, list) for v in values):
+            try:
+                return np.array([[np.nan if x is None else x for x in v] for v in values],
+                                dtype=float)
+            except (TypeError, ValueError):
+                pass
+    column = np.empty(len(values), dtype=object)
+    column[:] = values
+    return column
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Load a whole recording (they are session-sized: megabytes, not gigabytes)."""
+    from mcap.reader import make_reader
+
+    path = Path(path)
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        metadata: dict[str, str] = {}
+        for record in reader.iter_metadata():
+            if record.name == "telehaptic":
+                metadata.update(record.metadata)
+        recording = Recording(path, metadata, {})
+        summary = reader.get_summary()
+        if summary is not None:
+            for channel in summary.channels.values():
+                schema = summary.schemas.get(channel.schema_id)
+                recording.schemas[channel.topic] = json.loads(schema.data) if schema else {}
+                recording.messages.setdefault(channel.topic, [])
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.topic not in recording.schemas:
+                recording.schemas[channel.topic] = json.loads(schema.data) if schema else {}
+            recording.messages.setdefault(channel.topic, []).append(
+                (message.log_time, json.loads(message.data))
+            )
+    return recording

@@ -1,0 +1,140 @@
+"""`telehaptic run`: build the service from the config and run it until signalled.
+
+    telehaptic run --config /etc/telehaptic/telehaptic.toml     # the daemon (systemd unit)
+    telehaptic run --sim                                         # every device emulated
+    telehaptic run --sim --session demo --duration 5 --json
+
+Sessions come from the factory registry (`telehaptic.sessions.FACTORIES`): `--session all` runs
+every registered session the config enables, `--session NAME` that one. Each second a one-line
+status per session is printed (to stderr with `--json`, which keeps stdout for the summary: a
+JSON object keyed by session name). The run ends on SIGINT/SIGTERM, after `--duration` seconds
+(default with `--sim`: 10 s; without: run until signalled), or when every session is done.
+Exit status: 0 after an orderly stop, 1 if a session failed or could not be made safe, 2 for a
+bad config or command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+from telehaptic.config import ConfigError, load_settings
+from telehaptic.recording import recording_directory
+from telehaptic.service import Service, StructuredLog
+from telehaptic.sessions import FACTORIES, SessionContext
+from telehaptic.status import StatusServer, StatusSocketError, server_socket_path, session_line
+
+DEFAULT_SIM_DURATION_S = 10.0
+LIVE_PERIOD_S = 1.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", default=None,
+                        help="TOML settings (default: built-in defaults; see "
+                        "`telehaptic config --example`)")
+    parser.add_argument("--sim", action="store_true",
+                        help="emulate every device (no hardware needed)")
+    parser.add_argument("--session", default="all", choices=["all", *FACTORIES],
+                        help="which session to run (default: all the config enables)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help=f"stop after S seconds (default: {DEFAULT_SIM_DURATION_S:g} with "
+                        "--sim, else run until SIGINT/SIGTERM)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the final summary as JSON on stdout (live lines on stderr)")
+    parser.add_argument("--no-live", dest="live", action="store_false",
+                        help="no live status lines (what the systemd unit uses)")
+
+
+def _summary(snapshot: dict[str, Any]) -> dict[str, Any]:
+    return {name: {"state": entry["state"], "restarts": entry["restarts"],
+                   "faults": entry["faults"], "status": entry["status"]}
+            for name, entry in snapshot["sessions"].items()}
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        settings = load_settings(args.config)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print(f"--duration must be positive, got {args.duration}", file=sys.stderr)
+        return 2
+    out = sys.stderr if args.json else sys.stdout
+    log = StructuredLog(stream=out, fmt=settings.service.log_format,
+                        level=settings.service.log_level)
+    if args.session == "all":
+        names = [name for name, factory in FACTORIES.items() if factory.enabled(settings)]
+        if not names:
+            print("no session to run: the config enables none of the registered sessions "
+                  f"({', '.join(FACTORIES)}); pick one with --session", file=sys.stderr)
+            return 2
+    else:
+        names = [args.session]
+    duration = args.duration
+    if duration is None and args.sim:
+        duration = DEFAULT_SIM_DURATION_S
+    context = SessionContext(
+        settings=settings, sim=args.sim, log=log, duration_s=duration,
+        recording_directory=(recording_directory(settings.recording.directory)
+                             if settings.recording.enabled else None),
+    )
+    server = None
+    try:
+        sessions = []
+        for name in names:
+            try:
+                built = list(FACTORIES[name].create(context))
+            except Exception as exc:
+                log.error("session_build_failed", session=name,
+                          error=f"{type(exc).__name__}: {exc}")
+                return 1
+            if not built:
+                log.error("session_build_failed", session=name,
+                          error="the config enables no part of this session")
+                return 2
+            sessions.extend(built)
+        for session in sessions:
+            context.recorder(session.name)  # every session gets its supervisor events recorded
+        service = Service(sessions, settings.service, log, recorders=context.recorders,
+                          snapshot_period_s=1.0 / settings.recording.snapshot_rate_hz)
+        path = server_socket_path(settings.service.status_socket)
+        try:
+            server = StatusServer(path, service.snapshot).start()
+            log.info("status_socket", path=str(path))
+        except (StatusSocketError, OSError) as exc:
+            if not args.sim:
+                log.error("status_socket_failed", path=str(path), error=str(exc))
+                return 1
+            log.warning("status_socket_unavailable", path=str(path), error=str(exc))
+
+        started = time.monotonic()
+
+        def live(snapshot: dict[str, Any]) -> None:
+            elapsed = time.monotonic() - started
+            for name, entry in snapshot["sessions"].items():
+                print(f"[{elapsed:6.1f} s] {session_line(name, entry)}", file=out, flush=True)
+
+        observers = [(LIVE_PERIOD_S, live)] if args.live else []
+        with service.signal_handlers():
+            code = service.run(duration_s=duration, observers=observers)
+        final = service.snapshot()
+    finally:
+        if server is not None:
+            server.close()
+        recordings = context.close_recorders()
+    for path in recordings:
+        log.info("recording_written", path=str(path))
+    if args.json:
+        json.dump(_summary(final), sys.stdout, indent=2, default=str)
+        print()
+    else:
+        print("summary:")
+        for name, entry in final["sessions"].items():
+            print(f"  {session_line(name, entry)}")
+            for fault in entry["faults"]:
+                print(f"    fault at {fault['at_s']:.2f} s: {fault['kind']}: {fault['detail']}")
+    return code

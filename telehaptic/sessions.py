@@ -1,0 +1,84 @@
+"""The session factory registry: which sessions `telehaptic run` can build, in one place.
+
+A factory takes a `SessionContext` (validated settings, whether devices are emulated, the log,
+recorders) and returns the sessions it builds (a list: the grasp factory may build a master and
+a slave). `enabled(settings)` says whether `telehaptic run --session all` includes it.
+
+To add a session, register it here:
+
+    FACTORIES["guidance"] = SessionFactory(
+        create=lambda ctx: [GuidanceSession(ctx.settings.guidance, sim=ctx.sim, log=ctx.log,
+                                            recorder=ctx.recorder("guidance"))],
+        enabled=lambda settings: settings.guidance.enabled,
+        help="vision-guided arm teleoperation (seed 000)",
+    )
+
+Import heavy modules inside `create`, so that `telehaptic --help` stays fast and a broken
+optional dependency only breaks the session that needs it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from telehaptic.config import Settings, settings_to_dict
+from telehaptic.service import Session, StructuredLog
+
+__all__ = ["FACTORIES", "SessionContext", "SessionFactory"]
+
+
+@dataclass
+class SessionContext:
+    """What a factory gets to build its sessions with."""
+
+    settings: Settings
+    sim: bool  # True: every device is an emulator (`telehaptic run --sim`)
+    log: StructuredLog
+    duration_s: float | None = None  # how long the run lasts, if bounded (scripted operators)
+    recording_directory: Path | None = None  # None: recording disabled
+    recorders: dict[str, Any] = field(default_factory=dict)
+
+    def recorder(self, session_name: str):  # -> telehaptic.recording.Recorder | None
+        """The session's MCAP recorder (made on first use), or None when recording is off."""
+        if self.recording_directory is None:
+            return None
+        if session_name not in self.recorders:
+            from telehaptic.recording import Recorder, recording_path
+
+            self.recorders[session_name] = Recorder(
+                recording_path(self.recording_directory, session_name), session_name,
+                metadata={"sim": str(self.sim), "settings": settings_to_dict(self.settings)},
+            )
+        return self.recorders[session_name]
+
+    def close_recorders(self) -> list[Path]:
+        paths = []
+        for recorder in self.recorders.values():
+            recorder.close()
+            paths.append(recorder.path)
+        return paths
+
+
+@dataclass(frozen=True)
+class SessionFactory:
+    create: Callable[[SessionContext], Sequence[Session]]
+    enabled: Callable[[Settings], bool]
+    help: str
+
+
+def _demo(context: SessionContext) -> list[Session]:
+    from telehaptic.demo_session import EstimatorDemoSession
+
+    return [EstimatorDemoSession(recorder=context.recorder("demo"))]
+
+
+FACTORIES: dict[str, SessionFactory] = {
+    # Not part of `--session all`: it exercises the service, it is not a teleoperation system.
+    "demo": SessionFactory(
+        create=_demo, enabled=lambda settings: False,
+        help="Hunt-Crossley estimator demo on the five seed objects (no devices)",
+    ),
+}

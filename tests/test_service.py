@@ -1,0 +1,557 @@
+"""telehaptic.service: sd_notify against a fake NOTIFY_SOCKET, the supervisor, signals.
+
+No test measures time: waits poll a condition with a generous timeout, and every assertion is
+about order and state, never about how long something took.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from telehaptic.config import ServiceSettings
+from telehaptic.service import (
+    Fault,
+    FaultKind,
+    Notifier,
+    Service,
+    Session,
+    SessionFault,
+    SlotState,
+    StructuredLog,
+    backoff_delays,
+)
+
+WAIT_S = 20.0  # generous: a loaded 2-core machine
+
+
+def wait_for(condition, timeout_s=WAIT_S, what="condition"):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+class CallLog:
+    """Shared, ordered record of every protocol call across sessions."""
+
+    def __init__(self):
+        self.calls: list[tuple[str, str]] = []
+        self.lock = threading.Lock()
+
+    def add(self, session, call):
+        with self.lock:
+            self.calls.append((session, call))
+
+    def of(self, session):
+        with self.lock:
+            return [c for s, c in self.calls if s == session]
+
+
+class FakeSession:
+    """Scriptable session: faults, health, start failures and hangs on demand."""
+
+    def __init__(self, name="fake", log=None):
+        self.name = name
+        self.log = log or CallLog()
+        self.is_healthy = True
+        self.fault = None  # a status()["fault"] entry, cleared by start()
+        self.done = False
+        self.start_errors: list[BaseException] = []  # raised by the next start() calls
+        self.start_hang = threading.Event()  # set: start() blocks until released
+        self.release = threading.Event()
+        self.status_error: BaseException | None = None
+        self.safe_state_error: BaseException | None = None
+        self.running = False
+
+    def start(self):
+        self.log.add(self.name, "start")
+        if self.start_hang.is_set():
+            self.release.wait(30)
+        if self.start_errors:
+            raise self.start_errors.pop(0)
+        self.fault = None
+        self.is_healthy = True
+        self.running = True
+
+    def stop(self):
+        self.log.add(self.name, "stop")
+        self.release.set()
+        self.running = False
+
+    def safe_state(self):
+        self.log.add(self.name, "safe_state")
+        if self.safe_state_error is not None:
+            raise self.safe_state_error
+
+    def status(self):
+        if self.status_error is not None:
+            error, self.status_error = self.status_error, None
+            raise error
+        status = {"state": "fine", "loops": {"main": {"rate_hz": 100.0, "overruns": 0}}}
+        if self.fault:
+            status["fault"] = self.fault
+        if self.done:
+            status["done"] = True
+        return status
+
+    def healthy(self):
+        return self.is_healthy
+
+
+class FakeNotifySocket:
+    """What systemd does: a datagram unix socket collecting sd_notify messages."""
+
+    def __init__(self, path: str | bytes):
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(path)
+        self.sock.settimeout(0.05)
+        self.messages: list[str] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._collect, daemon=True)
+        self._thread.start()
+
+    def _collect(self):
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.messages.append(data.decode())
+
+    def assignments(self) -> list[str]:
+        """Every KEY=VALUE line, in arrival order."""
+        return [line for message in list(self.messages) for line in message.split("\n")]
+
+    def count(self, line: str) -> int:
+        return self.assignments().count(line)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        self.sock.close()
+
+
+@pytest.fixture
+def notify_socket(tmp_path):
+    path = str(tmp_path / "notify.sock")
+    fake = FakeNotifySocket(path)
+    yield path, fake
+    fake.close()
+
+
+def quiet_log(fmt="json"):
+    stream = io.StringIO()
+    return StructuredLog(stream=stream, fmt=fmt, level="debug", priority_prefix=False), stream
+
+
+def events(stream: io.StringIO, name: str | None = None) -> list[dict]:
+    records = [json.loads(line) for line in stream.getvalue().splitlines()]
+    return [r for r in records if name is None or r["event"] == name]
+
+
+def fast_settings(**overrides) -> ServiceSettings:
+    values = dict(supervise_period_s=0.005, restart_backoff_initial_s=0.01,
+                  restart_backoff_max_s=0.04, unhealthy_fault_s=60.0, stop_timeout_s=5.0)
+    values.update(overrides)
+    return ServiceSettings(**values)
+
+
+def run_in_thread(service: Service, **kwargs):
+    result = {}
+
+    def target():
+        result["code"] = service.run(**kwargs)
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread, result
+
+
+def slot_state(service: Service, name: str) -> str:
+    return service.snapshot()["sessions"][name]["state"]
+
+
+# ---- sd_notify ---------------------------------------------------------------------------------
+
+
+def test_notifications_arrive_in_order(notify_socket):
+    path, fake = notify_socket
+    notifier = Notifier(environ={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "40000"})
+    assert notifier.watchdog_interval_s() == pytest.approx(0.02)
+    session = FakeSession()
+    log, _ = quiet_log()
+    service = Service([session], fast_settings(), log, notifier)
+    thread, result = run_in_thread(service)
+    wait_for(lambda: fake.count("WATCHDOG=1") >= 3, what="three watchdog pings")
+    service.request_stop("test")
+    thread.join(WAIT_S)
+    assert result["code"] == 0
+    wait_for(lambda: "STOPPING=1" in fake.assignments(), what="STOPPING=1")
+    lines = fake.assignments()
+    ready = lines.index("READY=1")
+    stopping = lines.index("STOPPING=1")
+    watchdogs = [i for i, line in enumerate(lines) if line == "WATCHDOG=1"]
+    statuses = [i for i, line in enumerate(lines) if line.startswith("STATUS=")]
+    assert statuses and any(ready <= i < stopping for i in statuses)
+    assert any(i > ready for i in watchdogs)
+    assert all(i < stopping for i in watchdogs), "no watchdog ping after STOPPING=1"
+    assert "STATUS=fake running (fine)" in lines
+    assert any(line.startswith("STATUS=stopping") for line in lines[stopping:])
+    assert lines.count("READY=1") == 1
+
+
+def test_ready_waits_until_every_session_is_up(notify_socket):
+    path, fake = notify_socket
+    calls = CallLog()
+    quick, slow = FakeSession("quick", calls), FakeSession("slow", calls)
+    slow.start_hang.set()
+    log, _ = quiet_log()
+    service = Service([quick, slow], fast_settings(), log, Notifier(path))
+    thread, _ = run_in_thread(service)
+    wait_for(lambda: slot_state(service, "quick") == "running", what="quick running")
+    wait_for(lambda: "STATUS=quick running (fine); slow starting" in fake.assignments(),
+             what="a status line while slow starts")
+    assert "READY=1" not in fake.assignments()
+    slow.release.set()
+    wait_for(lambda: "READY=1" in fake.assignments(), what="READY=1")
+    service.request_stop()
+    thread.join(WAIT_S)
+
+
+def test_abstract_namespace_socket():
+    name = f"telehaptic-test-{os.getpid()}-{time.monotonic_ns()}"
+    fake = FakeNotifySocket(b"\0" + name.encode())
+    try:
+        assert Notifier("@" + name).send("READY=1", "STATUS=hi")
+        wait_for(lambda: fake.messages, what="the datagram")
+        assert fake.messages[0] == "READY=1\nSTATUS=hi"
+    finally:
+        fake.close()
+
+
+def test_notifier_without_socket_is_silent():
+    notifier = Notifier(environ={})
+    assert not notifier.enabled
+    assert notifier.send("READY=1") is False
+    assert notifier.watchdog_interval_s() is None
+
+
+def test_watchdog_interval_is_for_this_process_only():
+    env = {"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "5000000"}
+    assert Notifier(environ=env).watchdog_interval_s() == 2.5
+    assert Notifier(environ={**env, "WATCHDOG_PID": str(os.getpid())}).watchdog_interval_s()
+    assert Notifier(environ={**env, "WATCHDOG_PID": "1"}).watchdog_interval_s() is None
+    assert Notifier(environ={**env, "WATCHDOG_USEC": "0"}).watchdog_interval_s() is None
+
+
+def test_watchdog_pings_stop_while_a_session_is_unhealthy(notify_socket):
+    path, fake = notify_socket
+    notifier = Notifier(environ={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "20000"})
+    calls = CallLog()
+    good, flaky = FakeSession("good", calls), FakeSession("flaky", calls)
+    log, stream = quiet_log()
+    service = Service([good, flaky], fast_settings(), log, notifier)
+    thread, _ = run_in_thread(service)
+    wait_for(lambda: service.watchdog_pings >= 2, what="pings while healthy")
+    flaky.is_healthy = False
+    wait_for(lambda: service.watchdog_withheld >= 1, what="a withheld ping")
+    pings_when_unhealthy = service.watchdog_pings
+    wait_for(lambda: service.watchdog_withheld >= 6, what="more withheld pings")
+    assert service.watchdog_pings == pings_when_unhealthy
+    assert slot_state(service, "flaky") == "running"  # unhealthy_fault_s (60 s) not reached
+    flaky.is_healthy = True
+    wait_for(lambda: service.watchdog_pings > pings_when_unhealthy, what="pings again")
+    service.request_stop()
+    thread.join(WAIT_S)
+    wait_for(lambda: fake.count("WATCHDOG=1") == service.watchdog_pings, what="all pings")
+    assert events(stream, "session_unhealthy")[0]["session"] == "flaky"
+    assert calls.of("flaky") == ["start", "safe_state", "stop"]  # never faulted
+
+
+def test_a_session_that_cannot_be_made_safe_stops_the_watchdog(notify_socket):
+    path, _ = notify_socket
+    notifier = Notifier(environ={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "20000"})
+    session = FakeSession()
+    session.safe_state_error = OSError("effect stop report not acknowledged")
+    log, stream = quiet_log()
+    service = Service([session], fast_settings(), log, notifier)
+    thread, result = run_in_thread(service)
+    wait_for(lambda: service.watchdog_pings >= 1, what="a ping")
+    session.fault = {"kind": "device_lost", "detail": "joystick unplugged"}
+    thread.join(WAIT_S)
+    assert slot_state(service, "fake") == "stuck"
+    assert result["code"] == 1
+    assert events(stream, "safe_state_failed")
+    assert not service._all_safe_and_healthy()
+
+
+# ---- the supervisor ----------------------------------------------------------------------------
+
+
+def test_fault_gets_safe_state_then_stop_then_restart():
+    session = FakeSession()
+    log, stream = quiet_log()
+    service = Service([session], fast_settings(), log, Notifier(environ={}))
+    thread, _ = run_in_thread(service)
+    wait_for(lambda: session.running, what="start")
+    session.fault = {"kind": "device_lost", "detail": "SideWinder unplugged"}
+    wait_for(lambda: service.snapshot()["sessions"]["fake"]["restarts"] == 1
+             and slot_state(service, "fake") == "running", what="the restart")
+    service.request_stop()
+    thread.join(WAIT_S)
+    calls = session.log.of("fake")
+    assert calls[:4] == ["start", "safe_state", "stop", "start"]
+    fault = events(stream, "session_fault")[0]
+    assert (fault["kind"], fault["detail"], fault["safe"]) == (
+        "device_lost", "SideWinder unplugged", True)
+    snapshot = service.snapshot()["sessions"]["fake"]
+    assert snapshot["faults"][0]["kind"] == "device_lost"
+    assert snapshot["state"] == "stopped"
+
+
+@pytest.mark.parametrize(("inject", "kind"), [
+    (lambda s: setattr(s, "status_error", RuntimeError("loop thread died")), "exception"),
+    (lambda s: setattr(s, "fault", {"kind": "link_lost", "detail": "no packet for 0.1 s"}),
+     "link_lost"),
+    (lambda s: setattr(s, "fault", {"kind": "overrun_storm", "detail": "50 overruns in 1 s"}),
+     "overrun_storm"),
+    (lambda s: setattr(s, "is_healthy", False), "unhealthy"),
+])
+def test_each_fault_kind_is_handled(inject, kind):
+    session = FakeSession()
+    log, stream = quiet_log()
+    service = Service([session], fast_settings(unhealthy_fault_s=0.02), log,
+                      Notifier(environ={}))
+    thread, _ = run_in_thread(service)
+    wait_for(lambda: session.running, what="start")
+    inject(session)
+    wait_for(lambda: service.snapshot()["sessions"]["fake"]["restarts"] >= 1
+             and slot_state(service, "fake") == "running", what="recovery")
+    service.request_stop()
+    thread.join(WAIT_S)
+    assert events(stream, "session_fault")[0]["kind"] == kind
+    calls = session.log.of("fake")
+    assert calls.index("safe_state") < calls.index("stop") < calls.index("start", 1)
+
+
+def test_restarts_back_off_exponentially_and_give_up():
+    session = FakeSession()
+    session.start_errors = [SessionFault(FaultKind.DEVICE_LOST, f"no /dev/falcon0 (try {i})")
+                            for i in range(10)]
+    log, stream = quiet_log()
+    settings = fast_settings(restart_backoff_initial_s=0.001, restart_backoff_max_s=0.004,
+                             restart_max_attempts=4)
+    service = Service([session], settings, log, Notifier(environ={}))
+    code = service.run()  # ends by itself: the only session fails
+    assert code == 1
+    delays = [e["restart_in_s"] for e in events(stream, "session_state") if e["new"] == "backoff"]
+    assert delays == backoff_delays(0.001, 0.004, 4) == [0.001, 0.002, 0.004, 0.004]
+    assert slot_state(service, "fake") == "failed"
+    faults = service.snapshot()["sessions"]["fake"]["faults"]
+    assert len(faults) == 5 and {f["kind"] for f in faults} == {"device_lost"}
+
+
+def test_unrecoverable_fault_is_not_restarted():
+    session = FakeSession()
+    log, _ = quiet_log()
+    service = Service([session], fast_settings(), log, Notifier(environ={}))
+    thread, result = run_in_thread(service)
+    wait_for(lambda: session.running, what="start")
+    session.fault = {"kind": "device_lost", "detail": "firmware file missing",
+                     "recoverable": False}
+    thread.join(WAIT_S)
+    assert result["code"] == 1
+    assert slot_state(service, "fake") == "failed"
+    assert session.log.of("fake") == ["start", "safe_state", "stop"]
+
+
+def test_backoff_resets_after_a_healthy_stretch():
+    session = FakeSession()
+    log, stream = quiet_log()
+    settings = fast_settings(restart_backoff_initial_s=0.001, restart_backoff_max_s=1.0,
+                             restart_backoff_reset_s=0.0)
+    service = Service([session], settings, log, Notifier(environ={}))
+    thread, _ = run_in_thread(service)
+    for restarts in (1, 2, 3):
+        wait_for(lambda: session.running, what="running")
+        wait_for(lambda: service._slots[0].attempts == 0, what="attempts reset")
+        session.fault = {"kind": "link_lost", "detail": "x"}
+        wait_for(lambda r=restarts: service.snapshot()["sessions"]["fake"]["restarts"] == r,
+                 what="restart")
+    service.request_stop()
+    thread.join(WAIT_S)
+    delays = [e["restart_in_s"] for e in events(stream, "session_state") if e["new"] == "backoff"]
+    assert delays == [0.001, 0.001, 0.001]  # each fault after a reset starts from the bottom
+
+
+def test_start_that_hangs_times_out_into_a_fault():
+    session = FakeSession()
+    session.start_hang.set()
+    log, stream = quiet_log()
+    service = Service([session], fast_settings(stop_timeout_s=0.05), log, Notifier(environ={}))
+    thread, _ = run_in_thread(service)
+    wait_for(lambda: events(stream, "session_fault"), what="the timeout fault")
+    session.start_hang.clear()
+    wait_for(lambda: slot_state(service, "fake") == "running", what="the restart")
+    service.request_stop()
+    thread.join(WAIT_S)
+    assert events(stream, "session_fault")[0]["kind"] == "timeout"
+    calls = session.log.of("fake")
+    assert calls[:3] == ["start", "safe_state", "stop"]
+
+
+def test_done_sessions_end_the_run_with_exit_0():
+    session = FakeSession()
+    log, _ = quiet_log()
+    service = Service([session], fast_settings(), log, Notifier(environ={}))
+    thread, result = run_in_thread(service)
+    wait_for(lambda: session.running, what="start")
+    session.done = True
+    thread.join(WAIT_S)
+    assert result["code"] == 0
+    assert slot_state(service, "fake") == "done"
+    assert session.log.of("fake") == ["start", "stop"]
+
+
+def test_shutdown_makes_every_session_safe_before_stopping_any():
+    calls = CallLog()
+    sessions = [FakeSession(f"s{i}", calls) for i in range(3)]
+    sessions[1].fault = None
+    log, _ = quiet_log()
+    service = Service(sessions, fast_settings(), log, Notifier(environ={}))
+    thread, result = run_in_thread(service)
+    wait_for(lambda: all(s.running for s in sessions), what="all running")
+    service.request_stop("SIGTERM")
+    thread.join(WAIT_S)
+    assert result["code"] == 0
+    tail = calls.calls[3:]  # after the three starts
+    assert [c for _, c in tail] == ["safe_state"] * 3 + ["stop"] * 3
+
+
+def test_duration_ends_the_run():
+    session = FakeSession()
+    log, stream = quiet_log()
+    service = Service([session], fast_settings(), log, Notifier(environ={}))
+    assert service.run(duration_s=0.05) == 0
+    assert "duration" in events(stream, "service_stopping")[0]["reason"]
+
+
+def test_observers_get_snapshots():
+    session = FakeSession()
+    seen = []
+    log, _ = quiet_log()
+    service = Service([session], fast_settings(), log, Notifier(environ={}))
+    thread, _ = run_in_thread(service, observers=[(0.001, seen.append)])
+    wait_for(lambda: any(s["sessions"]["fake"]["state"] == "running" for s in seen),
+             what="a running snapshot")
+    service.request_stop()
+    thread.join(WAIT_S)
+    running = next(s for s in seen if s["sessions"]["fake"]["state"] == "running")
+    assert running["sessions"]["fake"]["status"]["loops"]["main"]["rate_hz"] == 100.0
+
+
+def test_protocol_and_fault_helpers():
+    assert isinstance(FakeSession(), Session)
+    assert Fault.from_status({"kind": "nonsense", "detail": "d"}).kind == FaultKind.EXCEPTION
+    assert Fault.from_status("text").detail == "text"
+    with pytest.raises(ValueError, match="two sessions"):
+        Service([FakeSession("a"), FakeSession("a")])
+    with pytest.raises(ValueError, match="at least one"):
+        Service([])
+
+
+# ---- logs --------------------------------------------------------------------------------------
+
+
+def test_structured_log_lines():
+    stream = io.StringIO()
+    log = StructuredLog(stream=stream, fmt="kv", level="info", priority_prefix=True)
+    log.debug("hidden")
+    log.warning("session_fault", session="grasp.master", detail="no packet for 0.1 s", n=3)
+    (line,) = stream.getvalue().splitlines()
+    assert line.startswith("<4>ts=")
+    assert 'level=warning event=session_fault session=grasp.master ' \
+           'detail="no packet for 0.1 s" n=3' in line
+    stream = io.StringIO()
+    StructuredLog(stream=stream, fmt="json", priority_prefix=False).error("x", value=1.5)
+    record = json.loads(stream.getvalue())
+    assert (record["level"], record["event"], record["value"]) == ("error", "x", 1.5)
+
+
+# ---- signals, in a real process ---------------------------------------------------------------
+
+SIGTERM_SCRIPT = textwrap.dedent("""
+    import sys, threading
+    from pathlib import Path
+    from telehaptic.config import ServiceSettings
+    from telehaptic.service import Notifier, Service, StructuredLog
+
+    marks = Path(sys.argv[1])
+
+    def mark(text):
+        with marks.open("a") as f:
+            f.write(text + "\\n")
+
+    class Pushing:
+        name = "pushing"
+        def start(self): mark("start")
+        def stop(self): mark("stop")
+        def safe_state(self): mark("safe_state")
+        def status(self): return {"state": "pushing"}
+        def healthy(self): return True
+
+    service = Service([Pushing()], ServiceSettings(supervise_period_s=0.01),
+                      StructuredLog(fmt="kv"), Notifier(environ={}))
+    with service.signal_handlers():
+        code = service.run(observers=[(0.01, lambda s: s["sessions"]["pushing"]["state"]
+                                       == "running" and mark("running"))])
+    mark(f"exit {code}")
+    sys.exit(code)
+""")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_makes_safe_then_stops_and_exits_0(tmp_path, signum):
+    script = tmp_path / "daemon.py"
+    script.write_text(SIGTERM_SCRIPT)
+    marks = tmp_path / "marks.txt"
+    proc = subprocess.Popen([sys.executable, str(script), str(marks)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: marks.exists() and "running" in marks.read_text(), what="running")
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    lines = [line for line in marks.read_text().splitlines() if line != "running"]
+    assert lines == ["start", "safe_state", "stop", "exit 0"]
+    assert f"reason={signal.Signals(signum).name}" in out
+
+
+def test_signal_handlers_are_restored():
+    before = signal.getsignal(signal.SIGTERM)
+    service = Service([FakeSession()], fast_settings(), quiet_log()[0], Notifier(environ={}))
+    with service.signal_handlers():
+        assert signal.getsignal(signal.SIGTERM) is not before
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert SlotState.STUCK.value == "stuck"
+    assert Path(__file__).name == "test_service.py"
