@@ -1,24 +1,33 @@
 """`telehaptic sim barretthand --pty` serves the emulator until signalled."""
 
+import argparse
+import importlib
 import signal
 import subprocess
 import sys
 
 from telehaptic.drivers import barretthand
 
-from telehaptic.cli import build_parser
+from telehaptic.cli import SIM_DEVICES
 
 
-def test_cli_parses_the_sim_command():
-    args = build_parser().parse_args(
-        ["sim", "barretthand", "--pty", "--object", "sponge", "--model", "bh8-262"])
-    assert (args.object, args.model, args.pace) == ("sponge", "bh8-262", True)
+def test_sim_command_is_registered_and_parses():
+    # The registration, and the module's own arguments, without importing the other commands
+    # (build_parser imports every registered module).
+    module_name, _help = SIM_DEVICES["barretthand"]
+    assert module_name == "telehaptic.drivers.barretthand.sim_main"
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser()
+    module.add_arguments(parser)
+    args = parser.parse_args(["--pty", "--object", "sponge", "--model", "bh8-262"])
+    assert (args.object, args.model, args.pace, args.fast) == ("sponge", "bh8-262", True, False)
 
 
 def test_sim_serves_a_pty_and_stops_on_sigterm():
+    module_name = SIM_DEVICES["barretthand"][0]
     process = subprocess.Popen(
-        [sys.executable, "-m", "telehaptic", "sim", "barretthand", "--pty", "--object",
-         "tin_box", "--model", "bh8-262", "--fast", "--no-pace"],
+        [sys.executable, "-m", module_name, "--pty", "--object", "tin_box", "--model",
+         "bh8-262", "--fast", "--no-pace"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
