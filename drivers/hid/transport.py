@@ -18,6 +18,7 @@ the same calls, so driver code runs unchanged against hardware or emulator.
 from __future__ import annotations
 
 import errno
+import math
 import os
 import threading
 from abc import ABC, abstractmethod
@@ -145,7 +146,7 @@ class HidapiTransport(HidTransport):
                 )
             raw_path = matches[0]["path"]
             path = raw_path.decode() if isinstance(raw_path, bytes) else str(raw_path)
-        elif path.startswith("/dev/") and not os.path.exists(path):
+        if path.startswith("/dev/") and not os.path.exists(path):
             raise HidDeviceNotFoundError(errno.ENODEV, f"{self.url}: {path} does not exist")
         self.path = path
         if path.startswith("/dev/") and not os.access(path, os.R_OK | os.W_OK):
@@ -154,10 +155,15 @@ class HidapiTransport(HidTransport):
             )
         try:
             self._device.open_path(path.encode())
+            # hidapi's read() without a timeout would block otherwise.
+            self._device.set_nonblocking(1)
         except OSError as error:
             raise HidError(errno.EIO, f"{self.url}: cannot open {path}: {error}") from error
         self._closed = False
-        self._lock = threading.Lock()  # hidapi handles are not safe for concurrent calls
+        # hidapi handles are not safe for concurrent calls of the same kind; a reader waiting
+        # for input must not hold up writers, so reads have their own lock.
+        self._lock = threading.Lock()
+        self._read_lock = threading.Lock()
 
     def _check_open(self) -> None:
         if self._closed:
@@ -165,32 +171,46 @@ class HidapiTransport(HidTransport):
 
     def write_output(self, report: bytes) -> None:
         self._check_open()
-        with self._lock:
-            written = self._device.write(bytes(report))
+        try:
+            with self._lock:
+                written = self._device.write(bytes(report))
+        except (OSError, ValueError) as error:
+            raise HidClosedError(errno.EIO, f"{self.url}: output report write failed: {error}") \
+                from error
         if written < 0:
             raise HidClosedError(errno.EIO, f"{self.url}: output report write failed")
 
     def send_feature(self, report: bytes) -> None:
         self._check_open()
-        with self._lock:
-            written = self._device.send_feature_report(bytes(report))
+        try:
+            with self._lock:
+                written = self._device.send_feature_report(bytes(report))
+        except (OSError, ValueError) as error:
+            raise HidError(errno.EIO, f"{self.url}: SET_REPORT feature {report[0]} failed: "
+                           f"{error}") from error
         if written < 0:
             raise HidError(errno.EIO, f"{self.url}: SET_REPORT feature {report[0]} failed")
 
     def get_feature(self, report_id: int, size: int) -> bytes:
         self._check_open()
-        with self._lock:
-            data = self._device.get_feature_report(report_id, size)
+        try:
+            with self._lock:
+                data = self._device.get_feature_report(report_id, size)
+        except (OSError, ValueError) as error:
+            raise HidError(errno.EIO, f"{self.url}: GET_REPORT feature {report_id} failed: "
+                           f"{error}") from error
         if not data:
             raise HidError(errno.EIO, f"{self.url}: GET_REPORT feature {report_id} failed")
         return bytes(data)
 
     def read_input(self, timeout_s: float = 0.0) -> bytes | None:
         self._check_open()
+        # hidapi takes whole milliseconds; round a short wait up rather than to "no wait".
+        timeout_ms = math.ceil(timeout_s * 1000) if timeout_s > 0 else 0
         try:
-            with self._lock:
-                data = self._device.read(64, max(int(timeout_s * 1000), 0))
-        except OSError as error:
+            with self._read_lock:
+                data = self._device.read(64, timeout_ms)
+        except (OSError, ValueError) as error:
             raise HidClosedError(errno.EIO, f"{self.url}: read failed: {error}") from error
         return bytes(data) if data else None
 
