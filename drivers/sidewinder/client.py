@@ -49,7 +49,9 @@ __all__ = [
 
 VENDOR_ID, PRODUCT_ID = 0x045E, 0x001B
 DEFAULT_URL = f"hid://{VENDOR_ID:04x}:{PRODUCT_ID:04x}"
-LOOP_FOREVER = 255  # PID: a loop count of 255 plays until stopped
+# The loop count's maximum, read as "until stopped" the way PID reads a field's maximum as
+# infinite for durations (an assumption; the wall's duration is infinite in any case).
+LOOP_FOREVER = 255
 
 
 class EffectUploadError(HidError):
