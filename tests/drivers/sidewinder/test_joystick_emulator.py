@@ -303,3 +303,20 @@ def test_sim_url_runs_in_real_time():
         joystick.set_spring_wall(0, wall(5000))
         assert joystick.emulator.playing == [joystick.wall.block_index]
     assert joystick.emulator._thread is None
+
+
+def test_twist_throttle_hat_buttons_reach_the_driver(rig):
+    joystick, emulator, _ = rig
+    emulator.twist, emulator.throttle, emulator.hat = -1.0, 1.0, 6
+    emulator.buttons = [True, False, True, False, False, False, False, True]
+    emulator.position[:] = [1.0, -1.0]
+    emulator.step(0.001)
+    state = joystick.read_state()
+    assert (state.x, state.y, state.twist, state.throttle) == (1.0, -1.0, -1.0, 1.0)
+    assert (state.hat, state.hat_deg) == (6, 270.0)
+    assert state.buttons == (True, False, True, False, False, False, False, True)
+    emulator.hat = None
+    emulator.twist = 0.5
+    emulator.step(0.001)
+    state = joystick.read_state()
+    assert state.hat is None and state.twist == pytest.approx(0.5, abs=1 / 31)
