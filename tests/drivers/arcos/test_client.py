@@ -96,12 +96,21 @@ def test_wheel_velocities_move_and_heading(emulator):
         assert math.atan2(y1 - y0, x1 - x0) == pytest.approx(math.radians(30), abs=0.03)
 
 
-def test_emergency_stop_halts_without_ramp(emulator):
+def test_emergency_stop_halts_without_ramp_and_stop_ramps(emulator):
+    def logged(code):
+        return any(c.code == code for c in emulator.commands_received())
+
     with arcos.connect(emulator.serve_tcp(), **CLIENT) as robot:
         robot.set_velocity(0.5, 0.0)
-        assert wait_until(lambda: emulator.true_velocity()[0] > 0.4)
-        robot.emergency_stop()
-        assert wait_until(lambda: emulator.true_velocity()[0] == 0.0, 1.0, 0.005)
+        assert wait_until(lambda: emulator.true_velocity()[0] > 0.45)
+        robot.stop()  # STOP decelerates: still moving when the command has just been read
+        assert wait_until(lambda: logged(codec.Command.STOP), 2.0, 0.001)
+        assert emulator.true_velocity()[0] > 0.1
+        robot.set_velocity(0.5, 0.0)
+        assert wait_until(lambda: emulator.true_velocity()[0] > 0.45)
+        robot.emergency_stop()  # E_STOP: zero in the same step the command is read
+        assert wait_until(lambda: logged(codec.Command.E_STOP), 2.0, 0.001)
+        assert emulator.true_velocity()[0] == 0.0
 
 
 def test_out_of_range_velocity_is_refused_by_name(emulator):

@@ -45,8 +45,11 @@ def test_sim_serves_a_driver_and_stops_on_signal(mode):
 
 
 def test_sim_rejects_a_bad_tcp_address():
-    result = subprocess.run(
-        [sys.executable, "-m", SIM_MODULE, "--tcp", "nonsense"],
-        capture_output=True, text=True, timeout=30,
-    )
-    assert result.returncode != 0 and "HOST:PORT" in result.stderr
+    import argparse
+
+    from telehaptic.drivers.arcos import sim_main
+
+    parser = argparse.ArgumentParser()
+    sim_main.add_arguments(parser)
+    with pytest.raises(SystemExit, match="HOST:PORT"):
+        sim_main.main(parser.parse_args(["--tcp", "nonsense"]))
