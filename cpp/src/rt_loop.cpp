@@ -32,6 +32,9 @@ void sleep_until(std::int64_t deadline_ns) noexcept {
 
 std::string errno_text(int error) { return std::string(std::strerror(error)); }
 
+// mlockall is process-wide: lock while at least one loop that asked for it is running.
+std::atomic<int> g_memory_lock_users{0};
+
 }  // namespace
 
 std::int64_t monotonic_now_ns() noexcept {
@@ -70,6 +73,7 @@ RtStatus RtLoop::start() {
     // Process-wide: page faults in the loop would cost milliseconds.
     if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) {
       status_.mlock_granted = true;
+      g_memory_lock_users.fetch_add(1);
     } else {
       status_.mlock_errno = errno;
       status_.shortfalls += "mlockall not granted: " + errno_text(errno) +
@@ -84,6 +88,7 @@ RtStatus RtLoop::start() {
     thread_ = std::thread([this, &ready] { run(&ready); });
   } catch (const std::system_error& error) {
     running_.store(false, std::memory_order_release);
+    if (status_.mlock_granted && g_memory_lock_users.fetch_sub(1) == 1) munlockall();
     throw std::runtime_error(std::string("RtLoop: cannot create the thread: ") + error.what());
   }
   while (ready.load(std::memory_order_acquire) == 0) std::this_thread::yield();
@@ -93,8 +98,11 @@ RtStatus RtLoop::start() {
 void RtLoop::stop() {
   stop_requested_.store(true, std::memory_order_release);
   if (thread_.joinable()) thread_.join();
-  running_.store(false, std::memory_order_release);
+  const bool was_running = running_.exchange(false, std::memory_order_acq_rel);
   if (reset_requested_.exchange(false)) stats_.clear();
+  if (was_running && status_.mlock_granted && g_memory_lock_users.fetch_sub(1) == 1) {
+    munlockall();  // the last locking loop is gone: give the process its normal paging back
+  }
 }
 
 void RtLoop::reset_stats() noexcept {

@@ -33,7 +33,7 @@ struct RtLoopConfig {
   double period_s = 0.001;
   int priority = 80;          // SCHED_FIFO priority 1..99; 0 = do not ask for SCHED_FIFO
   int cpu = -1;               // CPU to pin to; -1 = leave affinity alone
-  bool lock_memory = true;    // mlockall(MCL_CURRENT | MCL_FUTURE)
+  bool lock_memory = true;    // mlockall(MCL_CURRENT | MCL_FUTURE) while any such loop runs
   OverrunPolicy overrun_policy = OverrunPolicy::kSkip;
 };
 
