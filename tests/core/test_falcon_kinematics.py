@@ -78,7 +78,7 @@ def test_motor_commands_are_jt_f_scaled_and_clamped() -> None:
     command = k.motor_commands(point, force)
     torque = k.jacobian(point).T @ force
     assert np.allclose(command.torque_nm, torque)
-    assert command.counts == tuple(int(round(-10000 * t)) for t in torque)
+    assert command.counts == tuple(round(-10000 * t) for t in torque)
     assert not command.force_limited and not command.counts_clamped
     strong = k.motor_commands(point, [0.0, 0.0, 20.0])
     assert strong.force_limited
