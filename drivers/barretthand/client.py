@@ -135,9 +135,14 @@ class BarrettHand:
         self._read_until_prompt_or_quiet(0.5)
         self.transport.discard_input()
         self.transport.write(CR)
-        raw = self._read_until(lambda buf: buf.endswith(PROMPT), self.command_timeout_s,
-                               "a prompt after CR")
-        del raw
+        try:
+            self._read_until(lambda buf: buf.endswith(PROMPT), self.command_timeout_s,
+                             "the prompt after CR")
+        except TimeoutError as error:
+            raise TimeoutError(
+                f"{error}: is the hand powered, on this port, at {self.transport.baudrate} "
+                "baud (RESET restores 9600)?"
+            ) from None
         self.transport.discard_input()
 
     def close(self) -> None:
@@ -394,6 +399,9 @@ class BarrettHand:
         self._require_idle()
         self.transport.discard_input()
         self.transport.write(b"RESET" + CR)
+        # The echo comes at the old rate; the banner at 9600 once the hand has rebooted.
+        self._read_until(lambda buf: buf.endswith(b"RESET"), self.command_timeout_s,
+                         "the echo of 'RESET'")
         self.transport.set_baudrate(9600)
         raw = self._read_until(lambda buf: buf.endswith(PROMPT) and b"Firmware" in buf,
                                self.command_timeout_s + 2.0, "the banner after RESET")
@@ -520,8 +528,8 @@ class BarrettHand:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise TimeoutError(
-                    f"{self.transport.url}: no {what} within {timeout_s:.2f} s "
-                    f"(got {bytes(buffer[-40:])!r})"
+                    f"{self.transport.url}: waited {timeout_s:.2f} s for {what}, "
+                    f"got {bytes(buffer[-40:])!r}"
                 )
             buffer += self.transport.read(4096, min(remaining, 0.05))
         return bytes(buffer)

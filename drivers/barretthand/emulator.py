@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import re
+import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -40,6 +41,8 @@ _MOTORS = (1, 2, 3, 4)
 _WIRE_WIDTHS = {"BH8-262": (1, 2, 1), "BH8-280": (2, 4, 1)}
 _BAUD_CODES = {6: 600, 12: 1200, 24: 2400, 48: 4800, 96: 9600, 192: 19200, 384: 38400}
 _TORQUE_FORCE_N_PER_UNIT = 0.015  # LCT 1000 -> 15 N fingertip force limit
+_TERMIOS_SPEEDS = {getattr(termios, f"B{rate}"): rate for rate in _BAUD_CODES.values()}
+_BOOT_TIME_S = 1.0  # longest RESET waits for the host to follow it back to the default rate
 
 # error bits
 E_NOT_INITIALISED = 4
@@ -266,8 +269,24 @@ class Emulator:
                 return
             if data:
                 self._pace_receive(len(data))
+                if not self._rates_match():
+                    data = _garble(data)  # framing errors: the hand reads junk
                 with self._lock:
                     self._feed(data)
+
+    def _host_baud(self) -> int | None:
+        """The rate the driver set on its end of the pty (shared termios), None if unknown."""
+        if self._port is None:
+            return None
+        try:
+            speed = termios.tcgetattr(self._port.master_fd)[5]
+        except (termios.error, OSError):
+            return None
+        return _TERMIOS_SPEEDS.get(speed)
+
+    def _rates_match(self) -> bool:
+        host = self._host_baud()
+        return host is None or host == self.baud
 
     def _byte_time_s(self) -> float:
         return 10.0 / self.baud
@@ -283,6 +302,8 @@ class Emulator:
             return
         if self._port is None:
             return
+        if not self._rates_match():
+            data = _garble(data)  # the host, at another rate, reads junk
         if self.pace_line and not overlapped:
             start = max(time.monotonic(), self._tx_free_at)
             self._tx_free_at = start + len(data) * self._byte_time_s()
@@ -509,6 +530,11 @@ class Emulator:
         self.baud = _BAUD_CODES.get(saved_baud, 9600)
         self.globals["BAUD"] = saved_baud
         banner = f"BarrettHand Firmware: {self.model.firmware_version}"
+        # Rebooting takes a moment; a host that follows the reset to the new rate in time
+        # reads the banner.
+        deadline = time.monotonic() + _BOOT_TIME_S
+        while self._port is not None and not self._rates_match() and time.monotonic() < deadline:
+            time.sleep(0.005)
         self._send(_LF_CR + banner.encode() + _LF_CR + _PROMPT)
 
     def _cmd_loop(self, motors, args) -> None:
@@ -763,3 +789,8 @@ class Emulator:
 
 def _clip_s8(value: int) -> int:
     return max(-128, min(127, value))
+
+
+def _garble(data: bytes) -> bytes:
+    """What a byte at the wrong baud rate turns into: never CR, ^C or plain ASCII."""
+    return bytes((b ^ 0x5A) | 0x80 for b in data)

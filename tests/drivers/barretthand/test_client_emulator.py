@@ -136,6 +136,15 @@ def test_baud_change_and_reset(emulator):
         assert emulator.truth().initialized[1] is False
 
 
+def test_wrong_line_rate_is_a_named_timeout(emulator):
+    # The hand is at 9600; a host at 38400 reads junk and never sees a prompt.
+    with pytest.raises(TimeoutError, match="at 38400 baud"):
+        barretthand.connect(f"serial://{emulator.path}?baud=38400", command_timeout_s=0.3)
+    # The hand was not confused for good: at the right rate it answers.
+    with _connect(emulator) as hand:
+        assert hand.command("VERS").text.startswith("BH8-280")
+
+
 def test_connect_can_set_the_rate():
     with Emulator(None, "bh8-262") as emu:
         emu.serve_pty()
