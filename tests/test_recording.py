@@ -1,0 +1,234 @@
+"""telehaptic.recording: MCAP round trips, schema checks, and the service writing events."""
+
+from __future__ import annotations
+
+import io
+import json
+import threading
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+
+from telehaptic.config import ServiceSettings
+from telehaptic.recording import (
+    SCHEMAS,
+    ChannelSchema,
+    FieldSpec,
+    Recorder,
+    RecordingError,
+    read_recording,
+    recording_directory,
+    recording_path,
+)
+from telehaptic.service import Notifier, Service, StructuredLog
+
+
+def test_round_trip_of_time_series_and_events(tmp_path):
+    path = tmp_path / "grasp.mcap"
+    with Recorder(path, "grasp.slave", metadata={"sim": "True", "k_e": 1e-4}) as rec:
+        rec.add_channel("/hand", SCHEMAS["telehaptic.Hand"])
+        rec.add_channel("/estimate", SCHEMAS["telehaptic.Estimate"])
+        t0 = rec.start_time_ns
+        for i in range(10):
+            rec.write("/hand", {
+                "finger_angles_rad": np.array([0.1 * i, 0.2 * i, 0.3 * i, 1.0]),
+                "fingertip_force_n": [np.float32(0.5 * i), 0.0, float("nan")],
+                "averaged_force_n": np.float64(0.25 * i),
+            }, log_time_ns=t0 + i * 10_000_000)
+        rec.write("/estimate", {"finger": 2, "k": 1500.0, "lam": 3.0, "n": np.float64(1.4),
+                                "stiffness_n_per_m": 900.0, "k_p": 0.09, "samples": 300},
+                  log_time_ns=t0 + 50_000_000)
+        rec.event("contact", finger=2, force_n=0.21)
+        assert rec.messages_written == 12
+
+    recording = read_recording(path)
+    assert recording.session == "grasp.slave"
+    assert recording.metadata["sim"] == "True"
+    assert json.loads(recording.metadata["k_e"]) == 1e-4
+    assert recording.topics == ["/estimate", "/events", "/hand", "/status"]
+    hand = recording.series("/hand")
+    np.testing.assert_allclose(hand["t_s"], np.arange(10) * 0.01)
+    assert hand["finger_angles_rad"].shape == (10, 4)
+    np.testing.assert_allclose(hand["finger_angles_rad"][:, 2], 0.3 * np.arange(10))
+    assert np.isnan(hand["fingertip_force_n"][:, 2]).all()  # NaN -> null -> NaN
+    np.testing.assert_allclose(hand["averaged_force_n"], 0.25 * np.arange(10))
+    assert hand["object_width_m"].shape == (10,) and np.isnan(hand["object_width_m"]).all()
+    estimate = recording.series("/estimate")
+    assert estimate["finger"].dtype == np.int64 and estimate["finger"][0] == 2
+    assert estimate["t_s"][0] == pytest.approx(0.05)
+    (event,) = recording.events()
+    assert (event["kind"], event["source"], event["finger"]) == ("contact", "session", 2)
+    assert recording.series("/status")["t_s"].size == 0
+
+
+def test_file_is_standard_mcap_with_json_schemas(tmp_path):
+    path = tmp_path / "a.mcap"
+    with Recorder(path, "demo") as rec:
+        rec.add_channel("/falcon", SCHEMAS["telehaptic.Falcon"])
+        rec.write("/falcon", {"position_m": [0.0, 0.01, -0.02], "force_n": [0.0, 0.0, 1.5],
+                              "buttons": 4, "k_p": 0.5})
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 1
+        channels = {c.topic: c for c in summary.channels.values()}
+        falcon = channels["/falcon"]
+        assert falcon.message_encoding == "json"
+        schema = summary.schemas[falcon.schema_id]
+        assert (schema.name, schema.encoding) == ("telehaptic.Falcon", "jsonschema")
+        document = json.loads(schema.data)
+    assert document["required"] == ["position_m", "force_n", "buttons", "k_p"]
+    assert document["properties"]["force_n"]["x-unit"] == "N"
+    assert document["additionalProperties"] is False
+
+
+@pytest.mark.parametrize(("message", "error"), [
+    ({"loop": "falcon", "rate_hz": 1000.0, "period_s": 0.001, "lateness_max_s": 0.0,
+      "work_max_s": 0.0}, "lacks required field 'overruns'"),
+    ({"loop": "falcon", "rate_hz": "fast", "period_s": 0.001, "lateness_max_s": 0.0,
+      "work_max_s": 0.0, "overruns": 0}, "field 'rate_hz' = 'fast' is not number"),
+    ({"loop": "falcon", "rate_hz": 1.0, "period_s": 0.001, "lateness_max_s": 0.0,
+      "work_max_s": 0.0, "overruns": 1.5}, "field 'overruns' = 1.5 is not integer"),
+    ({"loop": "falcon", "rate_hz": 1.0, "period_s": 0.001, "lateness_max_s": 0.0,
+      "work_max_s": 0.0, "overruns": 0, "colour": "red"}, "fields ['colour'] are not in"),
+])
+def test_messages_are_checked_against_their_schema(tmp_path, message, error):
+    with Recorder(tmp_path / "x.mcap", "s") as rec:
+        rec.add_channel("/loop_timing", SCHEMAS["telehaptic.LoopTiming"])
+        with pytest.raises(RecordingError, match=error.replace("[", r"\[").replace("(", r"\(")):
+            rec.write("/loop_timing", message)
+        assert rec.messages_written == 0
+
+
+def test_channel_misuse(tmp_path):
+    rec = Recorder(tmp_path / "x.mcap", "s")
+    with pytest.raises(RecordingError, match="no such channel"):
+        rec.write("/nowhere", {})
+    rec.add_channel("/t", SCHEMAS["telehaptic.Tracker"])
+    rec.add_channel("/t", SCHEMAS["telehaptic.Tracker"])  # the same again: fine
+    with pytest.raises(RecordingError, match="already recorded"):
+        rec.add_channel("/t", SCHEMAS["telehaptic.Joystick"])
+    rec.close()
+    rec.close()
+    with pytest.raises(RecordingError, match="closed"):
+        rec.event("late")
+
+
+def test_custom_schema_and_array_items(tmp_path):
+    schema = ChannelSchema("test.Pair", "two numbers", {
+        "pair": FieldSpec("array", "x and y", "m", items="number"),
+        "label": FieldSpec("string", "a name", required=False),
+    })
+    path = tmp_path / "c.mcap"
+    with Recorder(path, "s") as rec:
+        rec.add_channel("/pair", schema)
+        with pytest.raises(RecordingError, match="is not array of number"):
+            rec.write("/pair", {"pair": [1.0, "two"]})
+        rec.write("/pair", {"pair": [1.0, 2.0], "label": "a"})
+        rec.write("/pair", {"pair": [3.0, 4.0]})
+    series = read_recording(path).series("/pair")
+    np.testing.assert_array_equal(series["pair"], [[1.0, 2.0], [3.0, 4.0]])
+    assert list(series["label"]) == ["a", None]
+
+
+def test_concurrent_writers(tmp_path):
+    path = tmp_path / "threads.mcap"
+    with Recorder(path, "s") as rec:
+        def writer(i):
+            for j in range(200):
+                rec.event("tick", thread=i, j=j)
+        threads = [threading.Thread(target=writer, args=(i,)) for i in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    events = read_recording(path).events("tick")
+    assert len(events) == 800
+    for i in range(4):
+        assert [e["j"] for e in events if e["thread"] == i] == list(range(200))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.tuples(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                          st.integers(-2**31, 2**31)), min_size=1, max_size=20))
+def test_fuzz_numbers_survive_the_round_trip(tmp_path_factory, rows):
+    path = tmp_path_factory.mktemp("fuzz") / "f.mcap"
+    with Recorder(path, "fuzz") as rec:
+        rec.add_channel("/e", SCHEMAS["telehaptic.Estimate"])
+        for value, count in rows:
+            rec.write("/e", {"finger": 1, "k": value, "lam": 0.0, "n": 1.0,
+                             "stiffness_n_per_m": value, "k_p": 1.0, "samples": count})
+    series = read_recording(path).series("/e")
+    expected = np.array([v if np.isfinite(v) else np.nan for v, _ in rows])
+    np.testing.assert_array_equal(series["k"], expected)
+    np.testing.assert_array_equal(series["samples"], [c for _, c in rows])
+
+
+def test_every_catalogue_schema_is_well_formed():
+    for name, schema in SCHEMAS.items():
+        document = schema.json_schema()
+        assert document["title"] == name
+        assert set(document["required"]) <= set(document["properties"])
+        for prop in document["properties"].values():
+            assert prop["description"]
+
+
+def test_directory_and_file_names(tmp_path):
+    assert recording_directory("~/rec") == Path("~/rec").expanduser()
+    assert recording_directory("", {"STATE_DIRECTORY": "/var/lib/telehaptic"}) == \
+        Path("/var/lib/telehaptic/recordings")
+    assert recording_directory("", {"XDG_DATA_HOME": "/d"}) == \
+        Path("/d/telehaptic/recordings")
+    when = datetime(2026, 12, 12, 21, 0, 5, tzinfo=timezone.utc)
+    assert recording_path(tmp_path, "grasp.master", when) == \
+        tmp_path / "grasp.master-20261212T210005Z.mcap"
+    assert recording_path(tmp_path, "a/b c", when).name == "a_b_c-20261212T210005Z.mcap"
+
+
+def test_service_records_faults_and_status_snapshots(tmp_path):
+    class Faulty:
+        name = "faulty"
+
+        def __init__(self):
+            self.starts = 0
+
+        def start(self):
+            self.starts += 1
+
+        def stop(self): pass
+        def safe_state(self): pass
+
+        def status(self):
+            if self.starts == 1:
+                return {"state": "lost", "fault": {"kind": "device_lost", "detail": "unplugged"}}
+            return {"state": "ok", "done": self.starts >= 2 and self.polls() > 20}
+
+        def polls(self):
+            self._polls = getattr(self, "_polls", 0) + 1
+            return self._polls
+
+        def healthy(self): return True
+
+    path = tmp_path / "faulty.mcap"
+    recorder = Recorder(path, "faulty")
+    service = Service([Faulty()], ServiceSettings(supervise_period_s=0.001,
+                                                  restart_backoff_initial_s=0.001),
+                      StructuredLog(stream=io.StringIO()), Notifier(environ={}),
+                      recorders={"faulty": recorder}, snapshot_period_s=0.0)
+    assert service.run(duration_s=60) == 0
+    recorder.close()
+    recording = read_recording(path)
+    (fault,) = recording.events("fault")
+    assert (fault["fault_kind"], fault["detail"], fault["safe"], fault["source"]) == (
+        "device_lost", "unplugged", True, "supervisor")
+    states = [(e["old"], e["new"]) for e in recording.events("state")]
+    assert states == [("pending", "starting"), ("starting", "running"), ("running", "backoff"),
+                      ("backoff", "starting"), ("starting", "running"), ("running", "done")]
+    snapshots = recording.series("/status")
+    assert snapshots["t_s"].size > 0
+    assert {s["state"] for s in snapshots["status"]} == {"ok"}
