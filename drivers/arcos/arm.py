@@ -72,6 +72,7 @@ class PioneerArm:
         self._changed = threading.Condition()
         self.in_use = False  # set once a command went out: close() then sends ARM_STOP
         self._commanded_ticks: dict[int, int] = {}  # joint -> last ARM_POS target
+        self._kinematics: PioneerArmKinematics | None = None
 
     # -- packets from the client's reader thread ---------------------------------------------
 
@@ -292,6 +293,24 @@ class PioneerArm:
         if not 0 <= seconds <= 0xFFFF:
             raise ArcosRangeError(f"ARM_GRIPPARK {seconds} s is not 0..65535")
         self._client.send(Command.ARM_GRIPPARK, seconds)
+
+    @property
+    def kinematics(self) -> PioneerArmKinematics:
+        """Kinematics with this arm's joint limits (from its ARMINFOpac)."""
+        if self._kinematics is None:
+            self._kinematics = PioneerArmKinematics.from_arm_info(self._require_info())
+        return self._kinematics
+
+    def move_camera(self, dx_m: float, dy_m: float, dz_m: float) -> list[float]:
+        """Step the gripper camera by dx, dy in its image plane and dz along its optical axis.
+
+        Starts from the joints the last ARMpac reports, solves `camera_step`, sends ARM_POS for
+        joints 1..5 (rounded to servo ticks, about 1.1 degrees each) and returns the angles sent.
+        """
+        joints = self.kinematics.camera_step(self.joint_positions_rad(), dx_m, dy_m, dz_m)
+        target = [float(a) for a in joints[:NUM_ARM_JOINTS]]
+        self.set_joint_positions_rad(target, clamp=True)
+        return target
 
     def wait_until_still(self, timeout_s: float = 10.0) -> None:
         """Block until the joints have reached their commanded ticks and stopped moving.

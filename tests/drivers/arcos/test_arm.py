@@ -126,6 +126,21 @@ def test_arm_start_move_and_truth(emulator):
     assert codec.Command.ARM_STOP in [c.code for c in emulator.commands_received()[-5:]]
 
 
+def test_move_camera_steps_the_true_camera_in_its_image_plane(emulator):
+    with arcos.connect(emulator.serve_tcp(), **CLIENT) as robot:
+        arm = robot.arm
+        arm.start()
+        kin = arm.kinematics
+        p0, r0 = kin.forward(emulator.arm_joint_angles_rad())
+        arm.move_camera(0.04, 0.0, 0.0)  # 4 cm to the image's right
+        arm.wait_until_still(10.0)
+        p1, r1 = kin.forward(emulator.arm_joint_angles_rad())
+        step_in_camera = r0.T @ (p1 - p0)
+        # Servo ticks are ~1.1 deg: a few millimetres of quantisation at the camera.
+        assert step_in_camera == pytest.approx([0.04, 0.0, 0.0], abs=0.012)
+        assert float(r0[:, 2] @ r1[:, 2]) > math.cos(math.radians(5))
+
+
 def test_arm_refuses_out_of_range_and_unpowered_motion(emulator):
     with arcos.connect(emulator.serve_tcp(), **CLIENT) as robot:
         arm = robot.arm
