@@ -96,16 +96,26 @@ class ColourModel:
 class SalientSegmenter:
     """Foreground = pixels far from the background colour in CIE Lab.
 
-    Chroma (a, b) separates coloured objects robustly under brightness changes; a larger
-    lightness threshold catches grey/black/white objects on a coloured table.
+    The background colour is the median of the image border. Chroma (the L1 distance in a, b)
+    separates coloured objects robustly under brightness changes; a larger lightness threshold
+    catches grey/black/white objects on a coloured table. Frames wider than `work_width_px`
+    are segmented at a reduced scale (the tracker refines the width at full resolution).
     """
 
-    chroma_threshold: float = 14.0
-    lightness_threshold: float = 60.0
+    chroma_threshold: int = 16
+    lightness_threshold: int = 60
     border_px: int = 4
+    work_width_px: int = 320
 
     def mask(self, image_bgr: np.ndarray) -> np.ndarray:
-        lab = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2LAB)
+        h, w = image_bgr.shape[:2]
+        factor = max(1, w // self.work_width_px)
+        small = (
+            image_bgr
+            if factor == 1
+            else cv2.resize(image_bgr, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+        )
+        lab = cv2.cvtColor(small, cv2.COLOR_BGR2LAB)
         b = self.border_px
         border = np.concatenate(
             [
@@ -116,13 +126,20 @@ class SalientSegmenter:
             ]
         )
         background = np.median(border, axis=0)
-        lab_f = lab.astype(np.int16)
-        da = lab_f[..., 1] - int(background[1])
-        db = lab_f[..., 2] - int(background[2])
-        dl = np.abs(lab_f[..., 0] - int(background[0]))
-        chroma2 = da.astype(np.int32) ** 2 + db.astype(np.int32) ** 2
-        salient = (chroma2 > self.chroma_threshold**2) | (dl > self.lightness_threshold)
-        return salient.astype(np.uint8) * 255
+        diff = cv2.absdiff(lab, (*(float(v) for v in background), 0.0))
+        dl, da, db = cv2.split(diff)
+        salient = cv2.compare(cv2.add(da, db), self.chroma_threshold, cv2.CMP_GT)
+        salient |= cv2.compare(dl, self.lightness_threshold, cv2.CMP_GT)
+        if factor == 1:
+            return salient
+        full = cv2.resize(
+            salient, (w // factor * factor, h // factor * factor), interpolation=cv2.INTER_NEAREST
+        )
+        if full.shape != (h, w):
+            full = cv2.copyMakeBorder(
+                full, 0, h - full.shape[0], 0, w - full.shape[1], cv2.BORDER_REPLICATE
+            )
+        return full
 
 
 @dataclass(frozen=True)
@@ -185,31 +202,28 @@ class ObjectTracker:
         mask = self.segmenter.mask(image_bgr)
         if self._kernel is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
-        count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        candidates = [
-            i for i in range(1, count) if stats[i, cv2.CC_STAT_AREA] >= self.config.min_area_px
-        ]
-        chosen = self._choose(candidates, stats, centroids)
-        if chosen is None:
+        # Outer contours: much cheaper than labelling every pixel, and enough for blobs.
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        candidates = [b for b in map(_Blob.of, contours) if b.area_px >= self.config.min_area_px]
+        blob = self._choose(candidates)
+        if blob is None:
             return self._miss()
-        x, y, w, h, area = (int(v) for v in stats[chosen, :5])
+        x, y, w, h = blob.bbox
         left = x <= 0
         right = x + w >= k.width_px
         touches = left or right or y <= 0 or y + h >= k.height_px
-        fill = area / float(w * h)
+        fill = min(1.0, blob.area_px / float(w * h))
         confidence = min(1.0, fill / 0.8) * (0.6 if touches else 1.0)
         if confidence < self.config.min_confidence:
             return self._miss()
-        width = (
-            float(w) if left or right else _subpixel_width(image_bgr, labels, chosen, x, y, w, h)
-        )
+        width = float(w) if left or right else _subpixel_width(image_bgr, blob)
         distance = distance_from_width(width, self.config.object_width_m, k.focal_px)
         obs = Observation(
             found=True,
-            centre_px=(float(centroids[chosen, 0]), float(centroids[chosen, 1])),
+            centre_px=blob.centre,
             width_px=width,
             height_px=float(h),
-            area_px=area,
+            area_px=round(blob.area_px),
             bbox_px=(x, y, w, h),
             confidence=confidence,
             distance_m=distance,
@@ -220,25 +234,20 @@ class ObjectTracker:
         self.frames_since_seen = 0
         return obs
 
-    def _choose(
-        self, candidates: list[int], stats: np.ndarray, centroids: np.ndarray
-    ) -> int | None:
+    def _choose(self, candidates: list[_Blob]) -> _Blob | None:
         if not candidates:
             return None
         prev = self._previous
         if prev is not None:
             big_enough = [
-                i
-                for i in candidates
-                if stats[i, cv2.CC_STAT_AREA] >= self.config.min_area_ratio * prev.area_px
+                b for b in candidates if b.area_px >= self.config.min_area_ratio * prev.area_px
             ]
             if big_enough:
                 px, py = prev.centre_px
                 return min(
-                    big_enough,
-                    key=lambda i: (centroids[i, 0] - px) ** 2 + (centroids[i, 1] - py) ** 2,
+                    big_enough, key=lambda b: (b.centre[0] - px) ** 2 + (b.centre[1] - py) ** 2
                 )
-        return max(candidates, key=lambda i: stats[i, cv2.CC_STAT_AREA])
+        return max(candidates, key=lambda b: b.area_px)
 
     def _miss(self) -> Observation:
         self.frames_since_seen += 1
@@ -246,51 +255,74 @@ class ObjectTracker:
         return Observation(found=False)
 
 
-def _subpixel_width(
-    image_bgr: np.ndarray, labels: np.ndarray, index: int, x: int, y: int, w: int, h: int
-) -> float:
+@dataclass(frozen=True)
+class _Blob:
+    contour: np.ndarray
+    bbox: tuple[int, int, int, int]
+    area_px: float  # pixel count
+    centre: tuple[float, float]
+
+    @classmethod
+    def of(cls, contour: np.ndarray) -> _Blob:
+        x, y, w, h = cv2.boundingRect(contour)
+        m = cv2.moments(contour)
+        # The contour runs through the boundary pixels' centres: its polygon misses half a
+        # pixel all round, so pixel count = polygon area + half the perimeter + 1 (exact for
+        # filled rectangles).
+        area = m["m00"] + 0.5 * cv2.arcLength(contour, True) + 1.0
+        if m["m00"] > 0:
+            centre = (m["m10"] / m["m00"], m["m01"] / m["m00"])
+        else:
+            centre = (x + (w - 1) / 2.0, y + (h - 1) / 2.0)
+        return cls(contour, (x, y, w, h), area, centre)
+
+
+_EDGE_BAND_PX = 2  # mask edges may be off by this much; coverage decides within it
+
+
+def _subpixel_width(image_bgr: np.ndarray, blob: _Blob, max_rows: int = 24) -> float:
     """The blob's width with its edge pixels counted by how much of them the object covers.
 
     A thresholded mask counts a column as soon as the object covers enough of it, which makes
     widths about a pixel too large (3 % of the distance at 40 px). Edge pixels mix object and
     table colours linearly, so a pixel's coverage is its projection onto the line from the
-    background colour (just outside the blob) to the object colour (inside). Per row in the
-    middle half of the blob: the columns strictly between its first and last mask pixels, plus
-    the coverage of those two and of their outer neighbours; the median over rows.
+    background colour (just outside the blob) to the object colour (inside). Per row (up to
+    `max_rows`, spread over the middle half of the blob): full pixels strictly inside the mask's
+    edge band, plus the coverage of the pixels within `_EDGE_BAND_PX` of each mask edge on
+    either side; the median over rows.
     """
-    width_img = labels.shape[1]
-    c0, c1 = x - 2, x + w + 2
-    if c0 < 0 or c1 > width_img:
+    x, y, w, h = blob.bbox
+    band = _EDGE_BAND_PX
+    c0, c1 = x - band - 1, x + w + band + 1
+    if c0 < 0 or c1 > image_bgr.shape[1] or w < 2 * band + 3:
         return float(w)
     r0, r1 = y + h // 4, y + h - h // 4
     if r1 <= r0:
         r0, r1 = y, y + h
-    mask = labels[r0:r1, c0:c1] == index
-    pixels = image_bgr[r0:r1, c0:c1].astype(np.float32)
-    if not mask.any():
+    rows = np.unique(np.linspace(r0, r1 - 1, min(max_rows, r1 - r0)).round().astype(int))
+    roi = np.zeros((h, c1 - c0), np.uint8)
+    cv2.drawContours(roi, [blob.contour], -1, 255, cv2.FILLED, offset=(-c0, -y))
+    mask = roi[rows - y] > 0
+    pixels = image_bgr[rows, c0:c1].astype(np.float32)
+    if not mask.any(axis=1).all():
         return float(w)
     foreground = np.median(pixels[mask], axis=0)
-    ring = np.concatenate([pixels[:, :2].reshape(-1, 3), pixels[:, -2:].reshape(-1, 3)])
+    ring = np.concatenate([pixels[:, :band].reshape(-1, 3), pixels[:, -band:].reshape(-1, 3)])
     background = np.median(ring, axis=0)
     contrast = foreground - background
     denominator = float(contrast @ contrast)
     if denominator < 400.0:  # under 20 grey levels of contrast: coverage would be noise
         return float(w)
     coverage = np.clip(((pixels - background) @ contrast) / denominator, 0.0, 1.0)
-    rows = np.flatnonzero(mask.any(axis=1))
-    m = mask[rows]
-    cov = coverage[rows]
-    first = m.argmax(axis=1)
-    last = m.shape[1] - 1 - m[:, ::-1].argmax(axis=1)
-    idx = np.arange(len(rows))
-    cols = m.shape[1]
-    row_widths = (
-        (last - first - 1)
-        + cov[idx, first]
-        + cov[idx, last]
-        + cov[idx, np.maximum(first - 1, 0)]
-        + cov[idx, np.minimum(last + 1, cols - 1)]
-    )
+    cols = mask.shape[1]
+    first = mask.argmax(axis=1)
+    last = cols - 1 - mask[:, ::-1].argmax(axis=1)
+    index = np.arange(cols)[None, :]
+    near_left = np.abs(index - first[:, None]) <= band
+    near_right = np.abs(index - last[:, None]) <= band
+    edge = near_left | near_right
+    inside = (index > first[:, None] + band) & (index < last[:, None] - band)
+    row_widths = inside.sum(axis=1) + np.where(edge, coverage, 0.0).sum(axis=1)
     return float(np.median(row_widths))
 
 
