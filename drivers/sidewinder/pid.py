@@ -191,7 +191,10 @@ def physical_to_logical(f: Field, physical: float, name: str = "") -> int:
 class _Scaled:
     """A slot plus a precomputed DirectInput -> logical integer scaling (the hot path)."""
 
-    __slots__ = ("lmax", "lmin", "mask", "name", "negative", "pmax", "pmin", "shift", "slot")
+    __slots__ = (
+        "cache", "lmax", "lmin", "mask", "name", "negative", "pmax", "pmin", "shift", "slot"
+    )
+    CACHE_SIZE = 4096  # guidance repeats values (saturations, dead band): remember results
 
     def __init__(self, slot: Slot, name: str) -> None:
         f = slot.field
@@ -201,8 +204,23 @@ class _Scaled:
             f.physical_min, f.physical_max, f.logical_min, f.logical_max
         )
         self.negative = self.pmin < 0 < self.pmax and self.lmin < 0 < self.lmax
+        self.cache: dict[int, int] = {}
 
     def bits(self, value: int) -> int:
+        """The field's bits for a DirectInput value, in place in the report."""
+        try:
+            result = self.cache.get(value)
+        except TypeError:  # unhashable: let _compute name the bad value
+            result = None
+        if result is not None:
+            return result
+        result = self._compute(value)
+        if len(self.cache) >= self.CACHE_SIZE:
+            self.cache.clear()
+        self.cache[value] = result
+        return result
+
+    def _compute(self, value: int) -> int:
         if not self.pmin <= value <= self.pmax or not isinstance(value, int):
             return self.slot.encode(physical_to_logical(self.slot.field, value, self.name))
         if self.negative:
@@ -253,6 +271,11 @@ class PidReports:
         ebi = self._cond_ebi.field
         self.block_index_range = (ebi.logical_min, ebi.logical_max)
         self.axis_count = self._cond_axis.field.logical_max + 1
+        # Precomputed for the hot path (one Set Condition per axis per camera frame).
+        self._cond_id = cond.report_id
+        self._cond_size = cond.size_bytes
+        self._cond_ebi_shift = self._cond_ebi.bit_offset
+        self._cond_axis_shift = self._cond_axis.bit_offset
         self._type_slot = self._slot(self.create_new_effect_layout, EFFECT_TYPE, selector=True)
 
     # ------------------------------------------------------------------ helpers
@@ -372,14 +395,17 @@ class PidReports:
         if type(block_index) is not int or not (
             self.block_index_range[0] <= block_index <= self.block_index_range[1]
         ):
+            if not isinstance(block_index, int):
+                raise ParameterRangeError(f"effect block index must be an integer, got "
+                                          f"{block_index!r}")
             self.check_block_index(block_index)
-        if axis not in (0, 1) or axis >= self.axis_count:
-            raise ParameterRangeError(f"condition axis must be 0 (X) or 1 (Y), got {axis}")
+        if not isinstance(axis, int) or axis not in (0, 1) or axis >= self.axis_count:
+            raise ParameterRangeError(f"condition axis must be 0 (X) or 1 (Y), got {axis!r}")
         offset_f, pos_f, neg_f, pos_sat_f, neg_sat_f, dead_f = self._cond_fields
         bits = (
-            self.set_condition_layout.report_id
-            | (block_index << self._cond_ebi.bit_offset)
-            | (axis << self._cond_axis.bit_offset)
+            self._cond_id
+            | (block_index << self._cond_ebi_shift)
+            | (axis << self._cond_axis_shift)
             | offset_f.bits(condition.offset)
             | pos_f.bits(condition.positive_coefficient)
             | neg_f.bits(condition.negative_coefficient)
@@ -387,7 +413,7 @@ class PidReports:
             | neg_sat_f.bits(condition.negative_saturation)
             | dead_f.bits(condition.dead_band)
         )
-        return bits.to_bytes(self.set_condition_layout.size_bytes, "little")
+        return bits.to_bytes(self._cond_size, "little")
 
     def set_envelope(self, block_index: int, envelope: Envelope) -> bytes:
         self.check_block_index(block_index)

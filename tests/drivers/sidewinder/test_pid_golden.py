@@ -159,6 +159,8 @@ def test_feature_replies_decoded(pid):
         (lambda p: p.set_condition(1, 0, Condition(offset=-10001)), "condition offset = -10001"),
         (lambda p: p.set_condition(1, 2, Condition()), "axis must be 0 \\(X\\) or 1 \\(Y\\)"),
         (lambda p: p.set_condition(0, 0, Condition()), "effect block index 0 is outside 1..40"),
+        (lambda p: p.set_condition(1.0, 0, Condition()), "block index must be an integer"),
+        (lambda p: p.set_condition(1, 1.0, Condition()), "axis must be 0"),
         (lambda p: p.set_condition(41, 0, Condition()), "effect block index 41"),
         (lambda p: p.effect_operation(1, EffectOperation.START, 256), "loop_count 256"),
         (lambda p: p.set_effect(1, EffectParameters(EffectType.SPRING, duration_s=40.0)),
