@@ -46,3 +46,48 @@ __all__ += [
     "evaluate_force_law",
     "measure_sleep_floor",
 ]
+
+# The master/slave UDP link (link.hpp) and its HMAC-SHA256 (hmac_sha256.hpp).
+from telehaptic._core import (  # noqa: E402
+    LINK_HEADER_BYTES,
+    LINK_MAC_TAG_BYTES,
+    LINK_MAGIC,
+    LINK_REJECT_REASONS,
+    LINK_VERSION,
+    LinkEndpoint,
+    LinkPacket,
+    LinkPacketError,
+    LinkPacketHeader,
+    LinkPacketKind,
+    LinkPhase,
+    MasterCommand,
+    SlaveFeedback,
+    check_link_packet,
+    decode_link_packet,
+    encode_link_packet,
+    hmac_sha256,
+    link_clock_ns,
+    sha256,
+)
+
+__all__ += [
+    "LINK_HEADER_BYTES",
+    "LINK_MAC_TAG_BYTES",
+    "LINK_MAGIC",
+    "LINK_REJECT_REASONS",
+    "LINK_VERSION",
+    "LinkEndpoint",
+    "LinkPacket",
+    "LinkPacketError",
+    "LinkPacketHeader",
+    "LinkPacketKind",
+    "LinkPhase",
+    "MasterCommand",
+    "SlaveFeedback",
+    "check_link_packet",
+    "decode_link_packet",
+    "encode_link_packet",
+    "hmac_sha256",
+    "link_clock_ns",
+    "sha256",
+]

@@ -7,6 +7,7 @@ namespace telehaptic::bindings {
 void bind_hunt_crossley(py::module_& m);
 void bind_rt_loop(py::module_& m);
 void bind_falcon(py::module_& m);
+void bind_link(py::module_& m);
 }  // namespace telehaptic::bindings
 
 PYBIND11_MODULE(_core, m) {
@@ -14,4 +15,5 @@ PYBIND11_MODULE(_core, m) {
   telehaptic::bindings::bind_hunt_crossley(m);
   telehaptic::bindings::bind_rt_loop(m);
   telehaptic::bindings::bind_falcon(m);
+  telehaptic::bindings::bind_link(m);
 }

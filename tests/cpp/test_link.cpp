@@ -1,0 +1,505 @@
+// Unit tests for telehaptic/link.hpp: codec round trips and every decode rejection, the
+// latency histogram, and LinkEndpoint over real UDP sockets on loopback (peer filtering, MAC,
+// duplicate / reordered / stale drops, loss counting, timeout and recovery, RTT).
+// Golden bytes and the independent struct-based decoder live in tests/grasp/test_link_codec.py.
+#include <arpa/inet.h>
+#include <doctest/doctest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "telehaptic/link.hpp"
+
+namespace lk = telehaptic::link;
+
+namespace {
+
+lk::Packet sample_command() {
+  lk::Packet p;
+  p.header.kind = lk::PacketKind::kMasterCommand;
+  p.header.sequence = 7;
+  p.header.sender_time_ns = 123456789;
+  p.header.echo_time_ns = 111;
+  p.header.hold_ns = 22;
+  p.command.selected = lk::motor::kF1 | lk::motor::kF3;
+  p.command.master_flags = lk::master_flag::kHomed | lk::master_flag::kDeadMan;
+  p.command.target_rad = {0.1, 0.2, 0.3, -0.4};
+  p.command.raw_increment_m = {0.01, 0.0, 0.02, -0.005};
+  p.command.k_p = 25.0;
+  p.command.spread_k_p = 10.0;
+  return p;
+}
+
+lk::Packet sample_feedback() {
+  lk::Packet p;
+  p.header.kind = lk::PacketKind::kSlaveFeedback;
+  p.header.sequence = 0xfffffffeU;
+  p.header.sender_time_ns = 5;
+  p.feedback.hand_flags = lk::hand_flag::kReady | lk::hand_flag::kRealTime;
+  p.feedback.phase = lk::EstimatorPhase::kGrasping;
+  p.feedback.estimate_valid = 0x07;
+  p.feedback.position_rad = {1.0, 1.1, 1.2, 0.5};
+  p.feedback.grasp_force_n = {2.0, 3.0, 4.0};
+  p.feedback.feedback_force_n = 3.0;
+  p.feedback.stiffness = {1e4, 2e4, 3e4};
+  p.feedback.damping = {10, 20, 30};
+  p.feedback.exponent = {1.1, 1.2, 1.3};
+  p.feedback.mean_stiffness = 2e4;
+  p.feedback.k_p = 0.5;
+  return p;
+}
+
+std::vector<std::uint8_t> encoded(const lk::Packet& p, const telehaptic::HmacSha256Key* key) {
+  std::vector<std::uint8_t> out(lk::kMaxPacketBytes);
+  out.resize(lk::encode(p, key, out.data(), out.size()));
+  return out;
+}
+
+lk::RejectReason reason_of(const std::vector<std::uint8_t>& bytes,
+                           const telehaptic::HmacSha256Key* key = nullptr) {
+  lk::Packet out;
+  return lk::decode(bytes.data(), bytes.size(), key, out).reason;
+}
+
+void put_f64_at(std::vector<std::uint8_t>& bytes, std::size_t offset, double v) {
+  std::uint64_t bits = 0;
+  std::memcpy(&bits, &v, 8);
+  for (int i = 0; i < 8; ++i) bytes[offset + i] = static_cast<std::uint8_t>(bits >> (8 * i));
+}
+
+// A plain UDP socket on loopback that plays a peer (or an intruder) with hand-made bytes.
+class RawPeer {
+ public:
+  RawPeer() {
+    fd_ = ::socket(AF_INET, SOCK_DGRAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a);
+    socklen_t n = sizeof a;
+    ::getsockname(fd_, reinterpret_cast<sockaddr*>(&a), &n);
+    port_ = ntohs(a.sin_port);
+  }
+  ~RawPeer() { ::close(fd_); }
+  RawPeer(const RawPeer&) = delete;
+  RawPeer& operator=(const RawPeer&) = delete;
+  std::uint16_t port() const { return port_; }
+  void send_to(std::uint16_t port, const std::vector<std::uint8_t>& bytes) const {
+    sockaddr_in to{};
+    to.sin_family = AF_INET;
+    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    to.sin_port = htons(port);
+    ::sendto(fd_, bytes.data(), bytes.size(), 0, reinterpret_cast<sockaddr*>(&to), sizeof to);
+  }
+
+ private:
+  int fd_ = -1;
+  std::uint16_t port_ = 0;
+};
+
+lk::LinkEndpointConfig loopback_config(lk::LinkRole role) {
+  lk::LinkEndpointConfig c;
+  c.role = role;
+  c.local_host = "127.0.0.1";
+  return c;
+}
+
+// Polls until `datagrams` more have been read (loopback delivery is immediate, but be
+// generous on a loaded machine); no timing is asserted.
+void poll_until_received(lk::LinkEndpoint& e, std::uint64_t datagrams) {
+  const std::uint64_t target = e.stats().received + datagrams;
+  for (int i = 0; i < 200 && e.stats().received < target; ++i) {
+    e.wait_readable(0.05);
+    e.poll();
+  }
+  REQUIRE(e.stats().received >= target);
+}
+
+std::uint64_t dropped(const lk::LinkEndpoint& e, lk::RejectReason r) {
+  return e.stats().dropped_by_reason[static_cast<std::size_t>(r)];
+}
+
+// A sender's packet bytes with an explicit sequence number, for replay tests.
+std::vector<std::uint8_t> feedback_bytes(std::uint32_t sequence) {
+  lk::Packet p = sample_feedback();
+  p.header.sequence = sequence;
+  p.header.sender_time_ns = lk::link_clock_ns();
+  p.header.echo_time_ns = 0;
+  p.header.hold_ns = 0;
+  return encoded(p, nullptr);
+}
+
+}  // namespace
+
+TEST_CASE("packet sizes follow the documented layout") {
+  CHECK(lk::packet_size(lk::PacketKind::kMasterCommand, false) == 120);
+  CHECK(lk::packet_size(lk::PacketKind::kMasterCommand, true) == 136);
+  CHECK(lk::packet_size(lk::PacketKind::kSlaveFeedback, false) == 192);
+  CHECK(lk::packet_size(lk::PacketKind::kSlaveFeedback, true) == 208);
+  CHECK(lk::kMaxPacketBytes == 208);
+  std::vector<std::uint8_t> small(119);
+  CHECK(lk::encode(sample_command(), nullptr, small.data(), small.size()) == 0);
+}
+
+TEST_CASE("both kinds round-trip exactly, with and without a MAC") {
+  const std::vector<std::uint8_t> key_bytes = {1, 2, 3, 4, 5};
+  const telehaptic::HmacSha256Key key(key_bytes.data(), key_bytes.size());
+  for (const telehaptic::HmacSha256Key* k : {static_cast<const telehaptic::HmacSha256Key*>(nullptr), &key}) {
+    const auto c = encoded(sample_command(), k);
+    lk::Packet out;
+    REQUIRE(lk::decode(c.data(), c.size(), k, out).ok());
+    CHECK(out.header.kind == lk::PacketKind::kMasterCommand);
+    CHECK(out.header.authenticated == (k != nullptr));
+    CHECK(out.header.sequence == 7);
+    CHECK(out.header.sender_time_ns == 123456789);
+    CHECK(out.header.echo_time_ns == 111);
+    CHECK(out.header.hold_ns == 22);
+    CHECK(out.command.selected == 0x05);
+    CHECK(out.command.master_flags == 0x03);
+    CHECK(out.command.target_rad[3] == -0.4);
+    CHECK(out.command.raw_increment_m[3] == -0.005);
+    CHECK(out.command.k_p == 25.0);
+    CHECK(out.command.spread_k_p == 10.0);
+
+    const auto f = encoded(sample_feedback(), k);
+    REQUIRE(lk::decode(f.data(), f.size(), k, out).ok());
+    CHECK(out.header.kind == lk::PacketKind::kSlaveFeedback);
+    CHECK(out.header.sequence == 0xfffffffeU);
+    CHECK(out.feedback.phase == lk::EstimatorPhase::kGrasping);
+    CHECK(out.feedback.estimate_valid == 0x07);
+    CHECK(out.feedback.position_rad[2] == 1.2);
+    CHECK(out.feedback.grasp_force_n[2] == 4.0);
+    CHECK(out.feedback.feedback_force_n == 3.0);
+    CHECK(out.feedback.stiffness[1] == 2e4);
+    CHECK(out.feedback.damping[2] == 30);
+    CHECK(out.feedback.exponent[0] == 1.1);
+    CHECK(out.feedback.mean_stiffness == 2e4);
+    CHECK(out.feedback.k_p == 0.5);
+  }
+}
+
+TEST_CASE("every decode rejection is named") {
+  const auto good = encoded(sample_command(), nullptr);
+  CHECK(reason_of(good) == lk::RejectReason::kNone);
+  CHECK(reason_of(std::vector<std::uint8_t>(good.begin(), good.begin() + 35)) ==
+        lk::RejectReason::kTooShort);
+  auto b = good;
+  b[0] = 'X';
+  CHECK(reason_of(b) == lk::RejectReason::kBadMagic);
+  b = good;
+  b[4] = 2;
+  CHECK(reason_of(b) == lk::RejectReason::kBadVersion);
+  b = good;
+  b[5] = 3;
+  CHECK(reason_of(b) == lk::RejectReason::kBadKind);
+  b = good;
+  b[6] = 0x02;
+  CHECK(reason_of(b) == lk::RejectReason::kBadFlags);
+  b = good;
+  b.push_back(0);
+  CHECK(reason_of(b) == lk::RejectReason::kBadSize);
+  b = good;
+  b[5] = 2;  // a master-sized packet claiming to be feedback
+  CHECK(reason_of(b) == lk::RejectReason::kBadSize);
+  b = good;
+  b[7] = 1;
+  CHECK(reason_of(b) == lk::RejectReason::kBadReserved);
+  b = good;
+  b[38] = 1;
+  CHECK(reason_of(b) == lk::RejectReason::kBadReserved);
+  b = good;
+  b[36] = 0x10;  // a fifth motor
+  CHECK(reason_of(b) == lk::RejectReason::kBadField);
+  b = good;
+  b[37] = 0x08;
+  CHECK(reason_of(b) == lk::RejectReason::kBadField);
+  b = good;
+  b[35] = 0x80;  // hold_ns < 0
+  CHECK(reason_of(b) == lk::RejectReason::kBadField);
+  b = good;
+  put_f64_at(b, 104, std::numeric_limits<double>::quiet_NaN());
+  lk::Packet untouched;
+  untouched.command.k_p = -1.0;
+  const lk::DecodeResult r = lk::decode(b.data(), b.size(), nullptr, untouched);
+  CHECK(r.reason == lk::RejectReason::kNonFinite);
+  CHECK(r.offset == 104);
+  CHECK(untouched.command.k_p == -1.0);  // nothing written on a rejection
+  CHECK(lk::describe(r).find("byte 104") != std::string::npos);
+
+  auto f = encoded(sample_feedback(), nullptr);
+  f[37] = 4;
+  CHECK(reason_of(f) == lk::RejectReason::kBadField);
+  f = encoded(sample_feedback(), nullptr);
+  f[38] = 0x08;
+  CHECK(reason_of(f) == lk::RejectReason::kBadField);
+  f = encoded(sample_feedback(), nullptr);
+  f[39] = 1;
+  CHECK(reason_of(f) == lk::RejectReason::kBadReserved);
+  f = encoded(sample_feedback(), nullptr);
+  put_f64_at(f, 184, std::numeric_limits<double>::infinity());
+  CHECK(reason_of(f) == lk::RejectReason::kNonFinite);
+}
+
+TEST_CASE("MAC: required with a key, unverifiable without, any altered byte is bad_mac") {
+  const std::vector<std::uint8_t> secret = {'k', 'e', 'y'};
+  const telehaptic::HmacSha256Key key(secret.data(), secret.size());
+  const std::vector<std::uint8_t> other_secret = {'k', 'e', 'z'};
+  const telehaptic::HmacSha256Key other(other_secret.data(), other_secret.size());
+  const auto plain = encoded(sample_feedback(), nullptr);
+  const auto signed_bytes = encoded(sample_feedback(), &key);
+  CHECK(signed_bytes.size() == 208);
+  CHECK(signed_bytes[6] == lk::flags::kAuthenticated);
+  CHECK(reason_of(plain, &key) == lk::RejectReason::kMissingMac);
+  CHECK(reason_of(signed_bytes, nullptr) == lk::RejectReason::kUnverifiableMac);
+  CHECK(reason_of(signed_bytes, &other) == lk::RejectReason::kBadMac);
+  CHECK(reason_of(signed_bytes, &key) == lk::RejectReason::kNone);
+  for (std::size_t i = 8; i < signed_bytes.size(); i += 13) {
+    auto altered = signed_bytes;
+    altered[i] ^= 0x01;
+    CHECK(reason_of(altered, &key) == lk::RejectReason::kBadMac);
+  }
+}
+
+TEST_CASE("latency histogram: exact small values, bounded relative error, percentiles") {
+  using H = lk::LatencyHistogram;
+  CHECK(H::bucket_index(0) == 0);
+  CHECK(H::bucket_index(63) == 63);
+  CHECK(H::bucket_index(64) == 64);
+  CHECK(H::bucket_index(std::uint64_t{1} << 50) == H::kBuckets - 1);
+  std::size_t previous = 0;
+  for (std::uint64_t v = 1; v < (std::uint64_t{1} << 40); v = v * 5 / 4 + 1) {
+    const std::size_t index = H::bucket_index(v);
+    CHECK(index >= previous);  // monotone
+    previous = index;
+    CHECK(std::fabs(H::bucket_value_ns(index) - static_cast<double>(v)) <=
+          0.035 * static_cast<double>(v) + 0.5);
+  }
+  H h;
+  CHECK(h.summary().count == 0);
+  for (int i = 1; i <= 100; ++i) h.record(i * 1000);  // 1..100 us
+  h.record(-5);                                       // clamped to 0, not a crash
+  const lk::LatencySummary s = h.summary();
+  CHECK(s.count == 101);
+  CHECK(s.min_s == 0.0);
+  CHECK(s.max_s == doctest::Approx(100e-6));
+  CHECK(s.p50_s == doctest::Approx(50e-6).epsilon(0.04));
+  CHECK(s.p99_s == doctest::Approx(99e-6).epsilon(0.04));
+  h.clear();
+  CHECK(h.summary().count == 0);
+}
+
+TEST_CASE("endpoint config errors are specific") {
+  auto c = loopback_config(lk::LinkRole::kMaster);
+  c.timeout_s = 0.0;
+  CHECK_THROWS_AS(lk::LinkEndpoint{c}, std::invalid_argument);
+  c = loopback_config(lk::LinkRole::kMaster);
+  c.local_host = "not an address !";
+  CHECK_THROWS_AS(lk::LinkEndpoint{c}, std::invalid_argument);
+  lk::LinkEndpoint e(loopback_config(lk::LinkRole::kMaster));
+  CHECK_THROWS_AS(e.set_peer("127.0.0.1", 0), std::invalid_argument);
+  CHECK(e.send_command({}) == lk::SendResult::kNoPeer);
+  CHECK(e.send_feedback({}) == lk::SendResult::kWrongRole);
+  CHECK(e.poll() == 0);  // nothing there, never blocks
+}
+
+TEST_CASE("loopback exchange: both directions, RTT from echoes, one-way on a shared clock") {
+  lk::LinkEndpoint master(loopback_config(lk::LinkRole::kMaster));
+  lk::LinkEndpoint slave(loopback_config(lk::LinkRole::kSlave));
+  master.set_peer("127.0.0.1", slave.local_port());
+  slave.set_peer("127.0.0.1", master.local_port());
+  CHECK(master.clocks_shared());
+  CHECK_FALSE(master.link_ok());
+  const lk::MasterCommand command = sample_command().command;
+  const lk::SlaveFeedback feedback = sample_feedback().feedback;
+  for (int round = 0; round < 20; ++round) {
+    REQUIRE(master.send_command(command) == lk::SendResult::kSent);
+    poll_until_received(slave, 1);
+    REQUIRE(slave.send_feedback(feedback) == lk::SendResult::kSent);
+    poll_until_received(master, 1);
+  }
+  CHECK(slave.has_latest());
+  CHECK(slave.latest().header.sequence == 19);
+  CHECK(slave.latest_command().target_rad[1] == 0.2);
+  CHECK(master.latest_feedback().grasp_force_n[1] == 3.0);
+  CHECK(master.link_ok());
+  const lk::LinkStats ms = master.stats();
+  CHECK(ms.sent == 20);
+  CHECK(ms.accepted == 20);
+  CHECK(ms.dropped == 0);
+  CHECK(ms.lost == 0);
+  // Every feedback echoed the command before it: 20 RTT samples, positive and bounded by
+  // the one-way figures seen on both sides.
+  CHECK(ms.rtt.count == 20);
+  CHECK(ms.rtt.min_s >= 0.0);
+  CHECK(ms.one_way.count == 20);
+  // The first command carries no echo (nothing received yet); the rest do.
+  CHECK(slave.stats().rtt.count == 19);
+}
+
+TEST_CASE("only the configured peer is accepted; others are dropped and counted") {
+  lk::LinkEndpoint master(loopback_config(lk::LinkRole::kMaster));
+  RawPeer peer;
+  RawPeer intruder;
+  master.set_peer("127.0.0.1", peer.port());
+  intruder.send_to(master.local_port(), feedback_bytes(1));
+  poll_until_received(master, 1);
+  CHECK(master.stats().accepted == 0);
+  CHECK(dropped(master, lk::RejectReason::kWrongPeer) == 1);
+  peer.send_to(master.local_port(), feedback_bytes(1));
+  poll_until_received(master, 1);
+  CHECK(master.stats().accepted == 1);
+  // A master command reflected back at the master is the wrong kind.
+  lk::Packet reflected = sample_command();
+  peer.send_to(master.local_port(), encoded(reflected, nullptr));
+  poll_until_received(master, 1);
+  CHECK(dropped(master, lk::RejectReason::kWrongKind) == 1);
+  // Garbage and oversize datagrams from the peer are dropped with their reason.
+  peer.send_to(master.local_port(), std::vector<std::uint8_t>(10, 0xff));
+  peer.send_to(master.local_port(), std::vector<std::uint8_t>(1000, 0x54));
+  poll_until_received(master, 2);
+  CHECK(dropped(master, lk::RejectReason::kTooShort) == 1);
+  CHECK(dropped(master, lk::RejectReason::kBadSize) == 1);
+  CHECK(master.stats().dropped == 4);
+}
+
+TEST_CASE("authenticated link: good tags accepted, wrong key and unsigned packets dropped") {
+  auto master_config = loopback_config(lk::LinkRole::kMaster);
+  master_config.key = {'l', 'a', 'b'};
+  auto slave_config = loopback_config(lk::LinkRole::kSlave);
+  slave_config.key = {'l', 'a', 'b'};
+  lk::LinkEndpoint master(master_config);
+  lk::LinkEndpoint slave(slave_config);
+  master.set_peer("127.0.0.1", slave.local_port());
+  slave.set_peer("127.0.0.1", master.local_port());
+  REQUIRE(master.send_command(sample_command().command) == lk::SendResult::kSent);
+  poll_until_received(slave, 1);
+  CHECK(slave.stats().accepted == 1);
+  CHECK(slave.latest().header.authenticated);
+
+  RawPeer forger;
+  master.set_peer("127.0.0.1", forger.port());
+  const std::vector<std::uint8_t> wrong = {'b', 'a', 'l'};
+  const telehaptic::HmacSha256Key wrong_key(wrong.data(), wrong.size());
+  lk::Packet p = sample_feedback();
+  p.header.sequence = 100;
+  forger.send_to(master.local_port(), encoded(p, &wrong_key));
+  forger.send_to(master.local_port(), encoded(p, nullptr));
+  poll_until_received(master, 2);
+  CHECK(dropped(master, lk::RejectReason::kBadMac) == 1);
+  CHECK(dropped(master, lk::RejectReason::kMissingMac) == 1);
+  CHECK(master.stats().accepted == 0);
+}
+
+TEST_CASE("duplicates, late (reordered) and stale packets are dropped; gaps count as lost") {
+  lk::LinkEndpoint master(loopback_config(lk::LinkRole::kMaster));
+  RawPeer peer;
+  master.set_peer("127.0.0.1", peer.port());
+  const auto send = [&](std::uint32_t sequence) {
+    peer.send_to(master.local_port(), feedback_bytes(sequence));
+    poll_until_received(master, 1);
+  };
+  send(1000);
+  send(1000);  // duplicate
+  CHECK(dropped(master, lk::RejectReason::kDuplicate) == 1);
+  send(1005);  // 1001..1004 missing
+  CHECK(master.stats().lost == 4);
+  send(1003);  // late: not lost after all, but older than what we hold
+  CHECK(dropped(master, lk::RejectReason::kReordered) == 1);
+  CHECK(master.stats().lost == 3);
+  send(1003);  // and again: now a duplicate
+  CHECK(dropped(master, lk::RejectReason::kDuplicate) == 2);
+  send(900);  // beyond the 64-packet window while the link is up
+  CHECK(dropped(master, lk::RejectReason::kStale) == 1);
+  CHECK(master.latest().header.sequence == 1005);
+  CHECK(master.stats().accepted == 2);
+  CHECK(master.stats().newest_sequence_accepted == 1005);
+
+  // Several new packets in one poll: only the newest is kept, the rest count as superseded.
+  peer.send_to(master.local_port(), feedback_bytes(1006));
+  peer.send_to(master.local_port(), feedback_bytes(1007));
+  peer.send_to(master.local_port(), feedback_bytes(1008));
+  master.wait_readable(1.0);
+  int fresh = 0;
+  for (int i = 0; i < 200 && fresh < 3; ++i) {
+    fresh += master.poll();
+    if (fresh < 3) master.wait_readable(0.05);
+  }
+  CHECK(fresh == 3);
+  CHECK(master.latest().header.sequence == 1008);
+}
+
+TEST_CASE("sequence numbers wrap around without a loss or a drop") {
+  lk::LinkEndpoint master(loopback_config(lk::LinkRole::kMaster));
+  RawPeer peer;
+  master.set_peer("127.0.0.1", peer.port());
+  for (std::uint32_t s : {0xfffffffeU, 0xffffffffU, 0U, 1U}) {
+    peer.send_to(master.local_port(), feedback_bytes(s));
+    poll_until_received(master, 1);
+  }
+  CHECK(master.stats().accepted == 4);
+  CHECK(master.stats().lost == 0);
+  CHECK(master.latest().header.sequence == 1);
+}
+
+TEST_CASE("timeout: link not ok after silence, ok again when packets return") {
+  lk::LinkEndpoint master(loopback_config(lk::LinkRole::kMaster));
+  RawPeer peer;
+  master.set_peer("127.0.0.1", peer.port());
+  peer.send_to(master.local_port(), feedback_bytes(1));
+  poll_until_received(master, 1);
+  const std::int64_t last = master.last_valid_ns();
+  CHECK(master.link_ok(last));
+  CHECK(master.link_ok(last + 50'000'000));        // exactly the default 50 ms: still ok
+  CHECK_FALSE(master.link_ok(last + 50'000'001));  // past it: lost
+  const lk::LinkStats late = master.stats(last + 80'000'000);
+  CHECK_FALSE(late.link_ok);
+  CHECK(late.since_last_valid_s == doctest::Approx(0.08));
+  peer.send_to(master.local_port(), feedback_bytes(2));
+  poll_until_received(master, 1);
+  CHECK(master.last_valid_ns() > last);
+  CHECK(master.link_ok(master.last_valid_ns() + 1'000'000));
+}
+
+TEST_CASE("a peer that restarts its sequence is re-synchronised once the link timed out") {
+  auto config = loopback_config(lk::LinkRole::kMaster);
+  config.timeout_s = 0.002;
+  lk::LinkEndpoint master(config);
+  RawPeer peer;
+  master.set_peer("127.0.0.1", peer.port());
+  peer.send_to(master.local_port(), feedback_bytes(5000));
+  poll_until_received(master, 1);
+  peer.send_to(master.local_port(), feedback_bytes(0));  // restarted, while still "up"
+  poll_until_received(master, 1);
+  // Either stale (the link was still up) or already resynchronised on a slow machine.
+  const bool resynced_early = master.stats().resyncs == 1;
+  if (!resynced_early) {
+    CHECK(dropped(master, lk::RejectReason::kStale) == 1);
+    while (master.link_ok()) master.wait_readable(0.001);  // wait out the 2 ms timeout
+    peer.send_to(master.local_port(), feedback_bytes(1));
+    poll_until_received(master, 1);
+  }
+  CHECK(master.stats().resyncs == 1);
+  CHECK(master.link_ok(master.last_valid_ns()));
+  CHECK(master.latest().header.sequence < 5000);
+}
+
+TEST_CASE("reset_stats is honoured at the next poll") {
+  lk::LinkEndpoint master(loopback_config(lk::LinkRole::kMaster));
+  RawPeer peer;
+  master.set_peer("127.0.0.1", peer.port());
+  peer.send_to(master.local_port(), std::vector<std::uint8_t>(3, 0));
+  poll_until_received(master, 1);
+  CHECK(master.stats().dropped == 1);
+  master.reset_stats();
+  master.poll();
+  CHECK(master.stats().dropped == 0);
+  CHECK(master.stats().received == 0);
+}
