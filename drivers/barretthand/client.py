@@ -427,6 +427,29 @@ class BarrettHand:
             )
         return RealTimeConfig(chosen, fields)
 
+    def compact_realtime_config(self, motors: MotorSpec = None, *,
+                                slowest_cycle_s: float = 0.02) -> RealTimeConfig:
+        """Velocity control with delta positions (1 byte) instead of absolute ones.
+
+        Fewer bytes per cycle, so a faster loop (on the BH8-280 at 38400 baud: 16 bytes, about
+        240 Hz, against 28 bytes and 137 Hz). LFDPC is sized so the fastest motion over
+        `slowest_cycle_s` still fits the signed byte; a slower host makes the reported
+        position lag (it catches up, nothing is lost), see the manual's 6.2.3.
+        """
+        base = self.default_realtime_config(motors)
+        fields = {}
+        for motor, f in base.fields.items():
+            fastest_counts = (max(self._close_velocity.get(motor, 100),
+                                  self._open_velocity.get(motor, 100)) / 16.0
+                              * slowest_cycle_s * 1000.0)
+            coefficient = min(255, max(1, math.ceil(fastest_counts / 127)))
+            fields[motor] = LoopFields(
+                velocity=True, velocity_coefficient=f.velocity_coefficient, strain=f.strain,
+                absolute_position=False, delta_position=True,
+                delta_position_coefficient=coefficient,
+            )
+        return RealTimeConfig(base.motors, fields)
+
     def realtime(
         self,
         config: RealTimeConfig | None = None,

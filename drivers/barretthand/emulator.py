@@ -118,6 +118,7 @@ class Emulator:
         self._injected_error = 0
         self._last_block_time: float | None = None
         self._tx_free_at = 0.0
+        self._rx_done_at = 0.0
         self.temperature_tenths = 300
         self._power_up()
 
@@ -292,8 +293,15 @@ class Emulator:
         return 10.0 / self.baud
 
     def _pace_receive(self, count: int) -> None:
+        """Note when `count` bytes just read had finished arriving on a real line.
+
+        The pty hands them over at once; nothing the hand says in answer may leave before
+        then. One sleep per reply (in `_send`) instead of one per direction keeps the
+        pacing close to the line's own timing on a busy machine.
+        """
         if self.pace_line:
-            time.sleep(count * self._byte_time_s())
+            now = time.monotonic()
+            self._rx_done_at = max(now, self._rx_done_at) + count * self._byte_time_s()
 
     def _send(self, data: bytes, *, overlapped: bool = False) -> None:
         """Write to the line; `overlapped` bytes (echo) go out while the input still arrives."""
@@ -305,7 +313,7 @@ class Emulator:
         if not self._rates_match():
             data = _garble(data)  # the host, at another rate, reads junk
         if self.pace_line and not overlapped:
-            start = max(time.monotonic(), self._tx_free_at)
+            start = max(time.monotonic(), self._tx_free_at, self._rx_done_at)
             self._tx_free_at = start + len(data) * self._byte_time_s()
             delay = self._tx_free_at - time.monotonic()
             if delay > 0:

@@ -54,10 +54,11 @@ def supervisory_rtt_s(hand: barretthand.BarrettHand, count: int) -> tuple[float,
     return statistics.median(times), len(b"FGET P\r"), reply_bytes
 
 
-def realtime_rate_hz(hand: barretthand.BarrettHand, seconds: float) -> tuple[float, int]:
-    """Sustained cycles per second of velocity control with position + strain feedback."""
+def realtime_rate_hz(hand: barretthand.BarrettHand, config: barretthand.RealTimeConfig,
+                     seconds: float) -> tuple[float, int]:
+    """Sustained cycles per second of velocity control toward targets (`step_toward`)."""
     targets = [0.6, 0.6, 0.6, 1.0]
-    with hand.realtime() as loop:
+    with hand.realtime(config) as loop:
         loop.step_toward(targets)
         cycles = 0
         start = time.perf_counter()
@@ -69,6 +70,14 @@ def realtime_rate_hz(hand: barretthand.BarrettHand, seconds: float) -> tuple[flo
     return cycles / elapsed, cycle_bytes
 
 
+CONFIGS = {
+    # absolute positions + strain (the default)
+    "default": lambda hand: hand.default_realtime_config(),
+    # delta positions + strain
+    "compact": lambda hand: hand.compact_realtime_config(),
+}
+
+
 def measure(model: str, pace: bool, bauds: list[int], seconds: float, commands: int):
     process, path = start_emulator(model, pace)
     results = {}
@@ -78,10 +87,10 @@ def measure(model: str, pace: bool, bauds: list[int], seconds: float, commands: 
             for baud in bauds:
                 if hand.transport.baudrate != baud:
                     hand.change_baud(baud)
-                rtt, sent, received = supervisory_rtt_s(hand, commands)
-                rate, cycle_bytes = realtime_rate_hz(hand, seconds)
-                hand.open_fingers("G")
-                results[baud] = (rtt, sent, received, rate, cycle_bytes)
+                results[baud, "rtt"] = supervisory_rtt_s(hand, commands)
+                for name, make_config in CONFIGS.items():
+                    results[baud, name] = realtime_rate_hz(hand, make_config(hand), seconds)
+                    hand.open_fingers("G")
     finally:
         process.terminate()
         process.wait(timeout=10)
@@ -94,24 +103,40 @@ def main() -> int:
     parser.add_argument("--commands", type=int, default=30, help="supervisory commands per case")
     args = parser.parse_args()
     bauds = [9600, 38400]
-    print("BarrettHand over a pty (emulator in its own process)")
-    print(f"{'model':8} {'baud':>6} | {'FGET P rtt':>11} {'line bound':>10} {'ratio':>6} "
-          f"{'unpaced':>8} | {'RT rate':>9} {'bound':>9} {'ratio':>6} {'unpaced':>9} "
-          f"{'bytes/cycle':>11}")
+    paced = {}
+    floor = {}
     for model in ("bh8-262", "bh8-280"):
-        paced = measure(model, True, bauds, args.seconds, args.commands)
-        floor = measure(model, False, [bauds[0]], args.seconds / 2, args.commands)[bauds[0]]
+        paced[model] = measure(model, True, bauds, args.seconds, args.commands)
+        floor[model] = measure(model, False, [bauds[0]], args.seconds / 2, args.commands)
+    print("BarrettHand over a pty, emulator in its own process, charging 10 bits per byte")
+    print()
+    print("Supervisory round trip, FGET P (median)")
+    print(f"{'model':8} {'baud':>6} | {'measured':>9} {'line bound':>10} {'ratio':>6} "
+          f"{'unpaced':>8}")
+    echo = len("FGET P")
+    for model in paced:
+        unpaced = floor[model][bauds[0], "rtt"][0]
         for baud in bauds:
-            rtt, sent, received, rate, cycle_bytes = paced[baud]
-            echo = len("FGET P")
-            rtt_bound = (sent + received - echo) * BITS_PER_BYTE / baud
-            rate_bound = baud / (cycle_bytes * BITS_PER_BYTE)
-            print(f"{model:8} {baud:>6} | {rtt * 1e3:>8.2f} ms {rtt_bound * 1e3:>7.2f} ms "
-                  f"{rtt / rtt_bound:>6.2f} {floor[0] * 1e3:>5.2f} ms | {rate:>6.1f} Hz "
-                  f"{rate_bound:>6.1f} Hz {rate / rate_bound:>6.2f} {floor[3]:>6.0f} Hz "
-                  f"{cycle_bytes:>11}")
-    print("ratio: measured / line bound (rtt: >= 1 is slower; rate: <= 1 is slower). "
-          "unpaced: same exchange with the emulator not charging byte time (software floor).")
+            rtt, sent, received = paced[model][baud, "rtt"]
+            bound = (sent + received - echo) * BITS_PER_BYTE / baud
+            print(f"{model:8} {baud:>6} | {rtt * 1e3:>6.2f} ms {bound * 1e3:>7.2f} ms "
+                  f"{rtt / bound:>6.2f} {unpaced * 1e3:>5.2f} ms")
+    print()
+    print("RealTime velocity control, sustained cycle rate (step_toward, one C block per cycle)")
+    print(f"{'model':8} {'baud':>6} {'config':>8} {'bytes':>5} | {'measured':>9} "
+          f"{'line bound':>10} {'ratio':>6} {'unpaced':>8}")
+    for model in paced:
+        for baud in bauds:
+            for name in CONFIGS:
+                rate, cycle_bytes = paced[model][baud, name]
+                unpaced = floor[model][bauds[0], name][0]
+                bound = baud / (cycle_bytes * BITS_PER_BYTE)
+                print(f"{model:8} {baud:>6} {name:>8} {cycle_bytes:>5} | {rate:>6.1f} Hz "
+                      f"{bound:>7.1f} Hz {rate / bound:>6.2f} {unpaced:>5.0f} Hz")
+    print()
+    print("ratio = measured / line bound (round trip: above 1 is slower; rate: below 1 is "
+          "slower). unpaced = the same exchange with the emulator not charging byte time "
+          "(the software floor of driver + emulator + pty, same run).")
     return 0
 
 

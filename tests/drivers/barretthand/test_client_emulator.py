@@ -445,3 +445,24 @@ def test_garbage_in_realtime_is_named_and_the_line_resynchronises():
         done.set()
         thread.join(5.0)
         port.close()
+
+
+@pytest.mark.parametrize("emulator", [{"model": "bh8-262"}, {"model": "bh8-280"}], indirect=True)
+def test_compact_configuration_tracks_positions_with_deltas(emulator):
+    with _connect(emulator) as hand:
+        hand.initialize()
+        config = hand.compact_realtime_config()
+        coefficient = config.fields[1].delta_position_coefficient
+        with hand.realtime(config) as loop:
+            bytes_per_cycle = 1 + loop.layout.control_size + loop.layout.feedback_size
+            # strain (1 or 2 bytes) + delta per finger, delta for the spread, and the 5-byte
+            # control block: 17 -> 13 bytes on the BH8-262, 28 -> 16 on the BH8-280.
+            assert bytes_per_cycle == (13 if hand.model.name == "BH8-262" else 16)
+            for _ in range(250):
+                feedback = loop.step_toward([1.0, 0.5, 0.7, 0.9])
+            truth = emulator.truth()
+            for motor in (1, 2, 3, 4):
+                assert abs(feedback.positions_counts[motor] - truth.positions_counts[motor]) <= (
+                    coefficient)
+                assert truth.joint_angles_rad[motor] == pytest.approx(
+                    [1.0, 0.5, 0.7, 0.9][motor - 1], abs=0.01)
