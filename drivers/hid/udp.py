@@ -118,18 +118,18 @@ class UdpHidTransport(HidTransport):
     def read_input(self, timeout_s: float = 0.0) -> bytes | None:
         if self._closed:
             raise HidClosedError(errno.EBADF, f"{self.url}: transport is closed")
-        if self._inputs:
-            return self._inputs.popleft()
         deadline = time.monotonic() + timeout_s
-        with self._lock:
-            while True:
-                reply = self._receive(max(deadline - time.monotonic(), 0.0))
-                if reply is None:
-                    return None
-                if reply[0] == b"I":
-                    return reply[2]
-                if time.monotonic() >= deadline:
-                    return None
+        while True:
+            if self._inputs:
+                return self._inputs.popleft()
+            remaining = deadline - time.monotonic()
+            # Wait in short slices so that a reader never holds up a writer for long.
+            with self._lock:
+                reply = self._receive(min(max(remaining, 0.0), 0.005))
+            if reply is not None and reply[0] == b"I":
+                return reply[2]
+            if remaining <= 0:
+                return None
 
     def report_descriptor(self) -> bytes | None:
         return self._descriptor

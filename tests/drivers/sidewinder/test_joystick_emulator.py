@@ -320,3 +320,30 @@ def test_twist_throttle_hat_buttons_reach_the_driver(rig):
     emulator.step(0.001)
     state = joystick.read_state()
     assert state.hat is None and state.twist == pytest.approx(0.5, abs=1 / 31)
+
+
+def test_concurrent_walls_and_reads_in_real_time():
+    import threading
+
+    errors = []
+    with sidewinder.open("sim://") as joystick:
+        emulator = joystick.emulator
+        done = threading.Event()
+
+        def reader():
+            try:
+                while not done.is_set():
+                    joystick.read_state(timeout_s=2.0)
+            except Exception as error:  # reported below
+                errors.append(error)
+
+        thread = threading.Thread(target=reader)
+        thread.start()
+        for i in range(300):
+            joystick.set_spring_walls(wall(i * 10), wall(-i * 10))
+        done.set()
+        thread.join(timeout=10)
+        held = emulator.effects[joystick.wall.block_index].conditions
+        assert held[0].offset == pytest.approx(2990, abs=LSB_SIGNED / 2)
+        assert held[1].offset == pytest.approx(-2990, abs=LSB_SIGNED / 2)
+    assert errors == [] and not thread.is_alive()
