@@ -155,3 +155,19 @@ def test_reset_prints_the_banner_and_forgets_initialisation(hand262):
     reply = hand262.handle_bytes(b"RESET\r")
     assert b"BarrettHand Firmware" in reply and reply.endswith(b"\n\r=> ")
     assert hand262.handle_bytes(b"GC\r") == b"GC\n\rERR 4\n\r=> "
+
+
+def test_high_strain_threshold_stops_the_motion():
+    hand = Emulator("tennis_ball", "bh8-280")
+    hand.handle_bytes(b"HI\r")
+    assert hand.handle_bytes(b"GFSET HSG 2500\r") == b"GFSET HSG 2500\n\r=> "
+    # C stops when strain passes HSG (no error: closing until something stops it is C's job).
+    assert hand.handle_bytes(b"GC\r") == b"GC\n\r=> "
+    truth = hand.truth()
+    for finger in (1, 2, 3):
+        # Within one 5 ms motion step of the threshold, well short of the 15 N stall.
+        assert 2500 < truth.strain_counts[finger] < 2700
+        assert truth.contact_forces_n[finger] < 8.0
+    hand.handle_bytes(b"GO\r")
+    # M into the ball is stopped by the threshold before its target: ERR 16.
+    assert hand.handle_bytes(b"1M 150000\r") == b"1M 150000\n\rERR 16\n\r=> "
