@@ -183,7 +183,7 @@ def test_fewer_usages_than_count_repeats_last_and_extended_usage():
         (bytes([0x09, 0x04, 0xA1, 0x01]), "1 collection"),
         (bytes([0xB4]), "byte 0: Pop without Push"),
         (bytes([0x75, 0x00]), "Report Size 0 bits"),
-        (bytes([0x75, 0x21]), "Report Size 33 bits"),
+        (bytes([0x76, 0x01, 0x01]), "Report Size 257 bits"),
         (bytes([0x85, 0x00]), "Report ID 0"),
         (bytes([0x96, 0xFF, 0xFF]), "Report Count 65535 exceeds"),
         (bytes([0x95, 0x01, 0x81, 0x02]), "before any Report Size"),
