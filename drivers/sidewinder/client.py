@@ -35,7 +35,14 @@ from .effects import (
     spring,
 )
 from .emulator import SidewinderEmulator, bundled_descriptor
-from .pid import BlockLoadStatus, DeviceCommand, EffectOperation, PidReports, Pool
+from .pid import (
+    BlockLoadStatus,
+    DeviceCommand,
+    EffectOperation,
+    PidReports,
+    Pool,
+    UnsupportedDeviceError,
+)
 from .state import InputDecoder, JoystickState, PidState
 
 __all__ = [
@@ -153,7 +160,7 @@ class Joystick:
     def pool(self) -> Pool:
         layout = self.reports.pool_layout
         if layout is None:
-            raise EffectUploadError("this device has no PID Pool report")
+            raise UnsupportedDeviceError("this device has no PID Pool report")
         with self._lock:
             report = self.transport.get_feature(layout.report_id, layout.size_bytes)
         return self.reports.parse_pool(report)
@@ -392,16 +399,27 @@ def open(
     """Open a joystick from a URL or a transport.
 
     `hid://VID:PID` or `hid:///dev/hidrawN`: real hardware through hidapi.
+    `hid+udp://HOST:PORT`: an emulator served by `telehaptic sim sidewinder --serve`.
     `sim://`: a fresh in-process emulator (running in real time unless `realtime=False`),
     reachable afterwards as `joystick.emulator`.
+    A transport we open is closed again if the device then fails to initialise.
     """
     if isinstance(target, HidTransport):
         return Joystick(target, reset=reset)
+    emulator = None
     if target.startswith("sim:"):
         emulator = SidewinderEmulator()
         if realtime:
             emulator.start()
-        joystick = Joystick(MockHidTransport(emulator, url="sim://sidewinder"), reset=reset)
-        joystick._owns_emulator = True
-        return joystick
-    return Joystick(open_hid(target), reset=reset)
+        transport: HidTransport = MockHidTransport(emulator, url="sim://sidewinder")
+    else:
+        transport = open_hid(target)
+    try:
+        joystick = Joystick(transport, reset=reset)
+    except BaseException:
+        transport.close()
+        if emulator is not None:
+            emulator.stop()
+        raise
+    joystick._owns_emulator = emulator is not None
+    return joystick

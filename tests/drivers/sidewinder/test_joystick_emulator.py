@@ -347,3 +347,23 @@ def test_concurrent_walls_and_reads_in_real_time():
         assert held[0].offset == pytest.approx(2990, abs=LSB_SIGNED / 2)
         assert held[1].offset == pytest.approx(-2990, abs=LSB_SIGNED / 2)
     assert errors == [] and not thread.is_alive()
+
+
+def test_open_closes_the_transport_when_the_device_is_not_pid(monkeypatch):
+    from telehaptic.drivers.hid import transport as hid_transport
+    from telehaptic.drivers.sidewinder import UnsupportedDeviceError
+
+    class Plain(MockHidTransport):
+        closed = False
+
+        def report_descriptor(self):  # a mouse-like descriptor: X and Y, no PID reports
+            return bytes.fromhex("05 01 09 30 09 31 15 81 25 7f 75 08 95 02 81 06")
+
+        def close(self):
+            Plain.closed = True
+
+    monkeypatch.setattr(hid_transport, "HidapiTransport",
+                        lambda url: Plain(SidewinderEmulator(), url="hid://plain"))
+    with pytest.raises(UnsupportedDeviceError, match="not a HID PID device"):
+        sidewinder.open("hid://046d:c077")
+    assert Plain.closed
