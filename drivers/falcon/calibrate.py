@@ -151,3 +151,9 @@ def main(args: argparse.Namespace) -> int:
         print(f"workspace centre: ({x * 1000:.1f}, {y * 1000:.1f}, {z * 1000:.1f}) mm; "
               f"offset from nominal ({dx * 1000:+.1f}, {dy * 1000:+.1f}, {dz * 1000:+.1f}) mm")
     return 0
+
+
+if __name__ == "__main__":
+    _parser = argparse.ArgumentParser(prog="telehaptic calibrate falcon", description=__doc__)
+    add_arguments(_parser)
+    sys.exit(main(_parser.parse_args()))

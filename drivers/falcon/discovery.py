@@ -108,21 +108,24 @@ def find_falcon(
     dev_root: Path = Path("/dev"),
 ) -> FalconPortInfo:
     """The one Falcon to use (the first, or the one with `serial_number`); clear errors."""
-    falcons = find_falcons(sysfs_root, dev_root)
-    if serial_number is not None:
-        falcons = [f for f in falcons if f.serial_number == serial_number]
+    every = find_falcons(sysfs_root, dev_root)
+    falcons = [f for f in every if serial_number is None or f.serial_number == serial_number]
     if falcons:
         return falcons[0]
-    unbound = _unbound_falcons(sysfs_root)
+    if every:
+        serials = ", ".join(repr(f.serial_number) for f in every)
+        raise FalconNotFoundError(
+            f"no Falcon with serial number {serial_number!r}; attached: {serials}"
+        )
+    unbound = _unbound_falcons(sysfs_root)  # none has a tty, or `every` would list it
     if unbound:
         raise FalconNotFoundError(
             f"a Falcon is attached at {unbound[0]} but no tty serves it: ftdi_sio does not know "
             f"its ID 0403:cb48. Install {UDEV_RULE} (it adds the ID to ftdi_sio), or run "
             "`echo 0403 cb48 | sudo tee /sys/bus/usb-serial/drivers/ftdi_sio/new_id`"
         )
-    wanted = f" with serial number {serial_number!r}" if serial_number else ""
     raise FalconNotFoundError(
-        f"no Novint Falcon{wanted} found (USB 0403:cb48): is it plugged in and powered? "
+        "no Novint Falcon found (USB 0403:cb48): is it plugged in and powered? "
         "(the Falcon needs its own power supply)"
     )
 

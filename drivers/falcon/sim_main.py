@@ -51,3 +51,9 @@ def main(args: argparse.Namespace) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     return 0
+
+
+if __name__ == "__main__":
+    _parser = argparse.ArgumentParser(prog="telehaptic sim falcon", description=__doc__)
+    add_arguments(_parser)
+    sys.exit(main(_parser.parse_args()))
