@@ -325,6 +325,7 @@ DAMPER_FULL_SCALE_PER_S = 4.0
 INERTIA_FULL_SCALE_PER_S2 = 40.0
 FRICTION_VELOCITY_EPSILON_PER_S = 0.01
 INPUT_QUEUE_LENGTH = 64  # like the kernel's hidraw buffer: the oldest reports drop
+RECEIVED_LOG_LENGTH = 10000
 
 
 class SidewinderEmulator:
@@ -400,6 +401,12 @@ class SidewinderEmulator:
             return (self.force[0] / 10000.0 * self.stick.max_force_n,
                     self.force[1] / 10000.0 * self.stick.max_force_n)
 
+    def _note(self, kind: str, name: str) -> None:
+        """Log a received report; the log keeps the most recent ones only (long runs)."""
+        self.received.append((kind, name))
+        if len(self.received) > RECEIVED_LOG_LENGTH:
+            del self.received[: RECEIVED_LOG_LENGTH // 2]
+
     @property
     def playing(self) -> list[int]:
         return sorted(b for b, e in self.effects.items() if e.playing)
@@ -411,6 +418,7 @@ class SidewinderEmulator:
                 self._handle_output(bytes(report))
             except EmulatorReportError as error:
                 self.rejected.append(str(error))
+                del self.rejected[:-RECEIVED_LOG_LENGTH]
                 raise
 
     def handle_set_feature(self, report: bytes) -> None:
@@ -419,6 +427,7 @@ class SidewinderEmulator:
                 self._handle_set_feature(bytes(report))
             except EmulatorReportError as error:
                 self.rejected.append(str(error))
+                del self.rejected[:-RECEIVED_LOG_LENGTH]
                 raise
 
     def handle_get_feature(self, report_id: int) -> bytes:
@@ -454,7 +463,7 @@ class SidewinderEmulator:
     def _handle_set_feature(self, report: bytes) -> None:
         name, view = self._view_for("feature", report)
         bits = view._bits(report)
-        self.received.append(("feature", name))
+        self._note("feature", name)
         if name != "Create New Effect Report":
             raise EmulatorReportError(f"SET_REPORT of read-only feature report {name}")
         fault, self.block_load_fault = self.block_load_fault, None
@@ -497,7 +506,7 @@ class SidewinderEmulator:
     def _handle_output(self, report: bytes) -> None:
         name, view = self._view_for("output", report)
         bits = view._bits(report)
-        self.received.append(("output", name))
+        self._note("output", name)
         if name == "Set Effect Report":
             effect = self._effect(view, bits, name)
             declared = view.choice(bits, "Effect Type")
