@@ -9,7 +9,14 @@ See docs/devices/barretthand.md.
 """
 
 from .calibration import StrainCalibration, averaged_force_n
-from .client import BarrettHand, PendingCommand, RealTimeFeedback, RealTimeLoop, connect
+from .client import (
+    BarrettHand,
+    PendingCommand,
+    RealTimeFeedback,
+    RealTimeLoop,
+    RealTimeStats,
+    connect,
+)
 from .control import VelocityController
 from .emulator import Emulator, EmulatorTruth
 from .models import BH8_262, BH8_280, MODELS, HandModel, detect_model, get_model
@@ -46,6 +53,7 @@ __all__ = [
     "RealTimeFeedback",
     "RealTimeLayout",
     "RealTimeLoop",
+    "RealTimeStats",
     "StrainCalibration",
     "VelocityController",
     "averaged_force_n",

@@ -46,7 +46,14 @@ from .protocol import (
     property_range,
 )
 
-__all__ = ["BarrettHand", "PendingCommand", "RealTimeFeedback", "RealTimeLoop", "connect"]
+__all__ = [
+    "BarrettHand",
+    "PendingCommand",
+    "RealTimeFeedback",
+    "RealTimeLoop",
+    "RealTimeStats",
+    "connect",
+]
 
 MotorSpec = str | int | Iterable[int] | None
 _BITS_PER_BYTE = 10  # 8N1: start + 8 data + stop
@@ -185,8 +192,11 @@ class BarrettHand:
 
     def send(self, text: str, timeout_s: float | None = None) -> PendingCommand:
         """Send a command and return at once; `.wait()` for its prompt, `.abort()` to stop it."""
+        body = text[:-1] if text.endswith("\r") else text
+        if not body.isascii() or any(c in body for c in "\r\n\x03"):
+            raise ValueError(f"command {body!r} must be plain ASCII without CR, LF or ^C")
         self._require_idle()
-        line = text.encode("ascii") + CR if not text.endswith("\r") else text.encode("ascii")
+        line = body.encode("ascii") + CR
         self.transport.discard_input()
         self.transport.write(line)
         timeout = (timeout_s if timeout_s is not None else self.command_timeout_s)
@@ -643,6 +653,17 @@ class RealTimeFeedback:
     commanded_velocities_rad_s: dict[int, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class RealTimeStats:
+    cycles: int
+    errors: int
+    last_round_trip_s: float  # control block written to feedback block read
+    max_round_trip_s: float
+    mean_period_s: float  # between cycle starts, over the loop's life
+    max_period_s: float
+    line_bound_period_s: float  # the line's byte time for one cycle at the current baud
+
+
 class RealTimeLoop:
     """The hand in RealTime mode: one `cycle` call per control period.
 
@@ -664,6 +685,11 @@ class RealTimeLoop:
         self.last: RealTimeFeedback | None = None
         self._reported: dict[int, int] = {}  # LFDP base: last reported position per motor
         self._has_control = self.layout.control_size > 0
+        self._first_start = 0.0
+        self._last_start: float | None = None
+        self._last_round_trip_s = 0.0
+        self._max_round_trip_s = 0.0
+        self._max_period_s = 0.0
         # LCPG gains sent when a cycle gives none (100: the emulator's nominal tracking).
         self.gains: list[int] = [100] * len(config.motors)
 
@@ -720,8 +746,9 @@ class RealTimeLoop:
         if torques is None:
             torques = [0] * len(self.config.motors)  # no torque unless asked for
         block = self.layout.pack_control(header, raw_velocities, gains, torques)
+        started = time.perf_counter()
         reply = self._exchange(block, self.layout.feedback_size if feedback else 1)
-        self.cycles += 1
+        self._account(started, time.perf_counter())
         if not feedback:
             return None
         self.last = self._decode(reply, velocities)
@@ -766,7 +793,31 @@ class RealTimeLoop:
         self.hand._require_idle()
         self._start_loop()
 
+    def stats(self) -> RealTimeStats:
+        """How the loop has been running: cycles, errors, round trips and periods."""
+        span = (self._last_start - self._first_start) if self.cycles > 1 else 0.0
+        return RealTimeStats(
+            cycles=self.cycles,
+            errors=self.errors,
+            last_round_trip_s=self._last_round_trip_s,
+            max_round_trip_s=self._max_round_trip_s,
+            mean_period_s=span / (self.cycles - 1) if self.cycles > 1 else 0.0,
+            max_period_s=self._max_period_s,
+            line_bound_period_s=self.hand._line_time_s(
+                1 + self.layout.control_size + self.layout.feedback_size),
+        )
+
     # --- internals ------------------------------------------------------------------------
+
+    def _account(self, started: float, finished: float) -> None:
+        if self.cycles == 0:
+            self._first_start = started
+        elif self._last_start is not None:
+            self._max_period_s = max(self._max_period_s, started - self._last_start)
+        self._last_start = started
+        self._last_round_trip_s = finished - started
+        self._max_round_trip_s = max(self._max_round_trip_s, self._last_round_trip_s)
+        self.cycles += 1
 
     def _velocity_map(self, velocities) -> dict[int, float]:
         if velocities is None:

@@ -163,6 +163,8 @@ def test_abort_stops_a_running_motion(emulator):
         assert pending.timeout_s > 1.5 * 17.5
         with pytest.raises(BarrettHandError, match="still running"):
             hand.command("VERS")
+        with pytest.raises(ValueError, match="without CR, LF or"):
+            hand.send("VERS\rHI")
         # Wait until the finger moves, in the emulator's truth, then ^C.
         for _ in range(200):
             if emulator.truth().positions_counts[1] > 20:
@@ -255,6 +257,13 @@ def test_velocity_control_reaches_the_commanded_position(emulator):
             for _ in range(300):
                 feedback = loop.step_toward(targets)
             assert loop.cycles >= 300
+            stats = loop.stats()
+            assert stats.cycles == loop.cycles and stats.errors == 0
+            assert 0.0 < stats.mean_period_s <= stats.max_period_s
+            assert 0.0 < stats.last_round_trip_s <= stats.max_round_trip_s
+            # Default configuration: 5 control + 12 (BH8-262) or 23 (BH8-280) feedback bytes.
+            cycle_bytes = 17 if hand.model.name == "BH8-262" else 28
+            assert stats.line_bound_period_s == pytest.approx(cycle_bytes * 10 / 9600)
             for motor, target in zip((1, 2, 3, 4), targets, strict=True):
                 assert feedback.joint_angles_rad[motor] == pytest.approx(target, abs=0.01)
                 assert emulator.truth().joint_angles_rad[motor] == pytest.approx(target, abs=0.01)
