@@ -579,6 +579,7 @@ def _synchronise(
 ) -> tuple[codec.SyncReply, int | None]:
     transport = reader.transport
     closes_sent = 0
+    furthest_silent_step = 0  # the SYNC step that went unanswered, for the error message
     for baud in baud_rates:
         if baud is not None:
             transport.set_baudrate(baud)
@@ -591,6 +592,8 @@ def _synchronise(
                 transport.write(codec.encode_command(step))
                 outcome = reader.expect_sync(step, options.sync_step_timeout_s)
                 if isinstance(outcome, str):
+                    if outcome == "silent":
+                        furthest_silent_step = max(furthest_silent_step, step)
                     break
             if isinstance(outcome, RawPacket):
                 return codec.parse_sync_reply(outcome), baud
@@ -610,7 +613,8 @@ def _synchronise(
     where = f"{transport.url}" if not rates else f"{transport.url.split('?')[0]}"
     tried = f" at {rates} baud" if rates else ""
     raise ArcosSyncError(
-        f"{where}: no reply to SYNC0{tried} ({options.sync_attempts_per_baud} attempts each, "
+        f"{where}: no reply to SYNC{furthest_silent_step}{tried} "
+        f"({options.sync_attempts_per_baud} attempts each, "
         f"{options.sync_step_timeout_s:.2f} s per step); is the robot on and the cable in?"
     )
 

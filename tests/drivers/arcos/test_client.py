@@ -151,7 +151,7 @@ def test_no_reply_to_sync_names_port_and_rates():
         with pytest.raises(arcos.ArcosSyncError) as caught:
             arcos.connect(path, baud_rates=[9600, 38400], sync_step_timeout_s=0.1)
         message = str(caught.value)
-        assert path in message and "9600, 38400 baud" in message
+        assert path in message and "no reply to SYNC0 at 9600, 38400 baud" in message
     finally:
         emu.close()
 
