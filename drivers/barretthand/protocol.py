@@ -114,7 +114,9 @@ MOTOR_COMMANDS = frozenset(
     {"HI", "C", "O", "M", "HOME", "IC", "IO", "TC", "TO", "T", "FSET", "FGET", "FLOAD",
      "FSAVE", "FDEF", "LOOP"}
 )
-GLOBAL_COMMANDS = frozenset({"PSET", "PGET", "PLOAD", "PSAVE", "PDEF", "VERS", "ERR", "RESET"})
+# The manuals' ERR command (describe an error code) is left out: its answer format is not
+# documented well enough to parse without guessing.
+GLOBAL_COMMANDS = frozenset({"PSET", "PGET", "PLOAD", "PSAVE", "PDEF", "VERS", "RESET"})
 COMMANDS = MOTOR_COMMANDS | GLOBAL_COMMANDS
 
 
