@@ -323,6 +323,7 @@ PERIODIC_TYPES = ("ET Square", "ET Sine", "ET Triangle", "ET Sawtooth Up", "ET S
 # Full-scale references for the non-position conditions (normalised axis units).
 DAMPER_FULL_SCALE_PER_S = 4.0
 INERTIA_FULL_SCALE_PER_S2 = 40.0
+ACCELERATION_FILTER_S = 0.01  # time constant of the emulated acceleration estimate
 FRICTION_VELOCITY_EPSILON_PER_S = 0.01
 INPUT_QUEUE_LENGTH = 64  # like the kernel's hidraw buffer: the oldest reports drop
 RECEIVED_LOG_LENGTH = 10000
@@ -743,7 +744,10 @@ class SidewinderEmulator:
             if abs(position_m) > model.travel_m:  # end stop: inelastic
                 position_m = math.copysign(model.travel_m, position_m)
                 velocity_m_s = 0.0
-            self.acceleration[axis] = acceleration / model.travel_m
+            # The device can only estimate acceleration (from position samples): a low-pass
+            # estimate, which also keeps an inertia effect's feedback loop stable.
+            self.acceleration[axis] += (acceleration / model.travel_m
+                                        - self.acceleration[axis]) * dt / ACCELERATION_FILTER_S
             self.velocity[axis] = velocity_m_s / model.travel_m
             self.position[axis] = position_m / model.travel_m
         for effect in self.effects.values():  # a finished effect reports itself stopped

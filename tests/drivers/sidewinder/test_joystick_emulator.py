@@ -367,3 +367,19 @@ def test_open_closes_the_transport_when_the_device_is_not_pid(monkeypatch):
     with pytest.raises(UnsupportedDeviceError, match="not a HID PID device"):
         sidewinder.open("hid://046d:c077")
     assert Plain.closed
+
+
+def test_full_inertia_is_stable_and_resists_acceleration(rig):
+    joystick, emulator, _ = rig
+    emulator.hand.push(0.3, 0.0)
+    emulator.step(0.05)
+    free_velocity = emulator.velocity[0]
+    emulator.position[:] = [0.0, 0.0]
+    emulator.velocity[:] = [0.0, 0.0]
+    heavy = joystick.upload(sidewinder.inertia(Condition(0, 10000, 10000, 10000, 10000, 0)))
+    heavy.start()
+    emulator.step(0.05)
+    assert 0 < emulator.velocity[0] < 0.5 * free_velocity  # the virtual mass slows it down
+    emulator.step(2.0)
+    assert all(math.isfinite(v) for v in emulator.position + emulator.velocity)
+    assert abs(emulator.force[0]) <= 10000
