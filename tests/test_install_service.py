@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import io
 import shutil
 import subprocess
@@ -11,17 +12,19 @@ from pathlib import Path
 import pytest
 
 from telehaptic import install_service
-from telehaptic.cli import build_parser
 from telehaptic.config import Settings, load_settings
 
 REPO_SYSTEM = Path(__file__).resolve().parents[1] / "tools" / "system"
 
 
 def run_cli(argv):
-    args = build_parser().parse_args(["install-service", *argv])
+    # The command's own parser (telehaptic.cli imports every command; keep these tests to ours).
+    parser = argparse.ArgumentParser()
+    install_service.add_arguments(parser)
+    args = parser.parse_args(argv)
     out = io.StringIO()
     with redirect_stdout(out):
-        code = args.handler(args)
+        code = install_service.main(args)
     return code, out.getvalue()
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import io
 import json
 import os
@@ -13,7 +14,6 @@ import pytest
 
 from telehaptic import run as run_mod
 from telehaptic import sessions
-from telehaptic.cli import build_parser
 from telehaptic.recording import read_recording
 from telehaptic.sessions import FACTORIES, SessionFactory
 
@@ -40,10 +40,13 @@ class Counter:
 
 
 def run_cli(argv):
-    args = build_parser().parse_args(["run", *argv])
+    # The command's own parser (telehaptic.cli imports every command; keep these tests to ours).
+    parser = argparse.ArgumentParser()
+    run_mod.add_arguments(parser)
+    args = parser.parse_args(argv)
     out, err = io.StringIO(), io.StringIO()
     with redirect_stdout(out), redirect_stderr(err):
-        code = args.handler(args)
+        code = run_mod.main(args)
     return code, out.getvalue(), err.getvalue()
 
 
@@ -113,7 +116,7 @@ def test_demo_session_end_to_end_with_recording(tmp_path, monkeypatch):
     config.write_text(f'[recording]\nenabled = true\ndirectory = "{tmp_path / "rec"}"\n'
                       "snapshot_rate_hz = 50\n")
     code, out, err = run_cli(["--config", str(config), "--sim", "--session", "demo",
-                              "--json", "--duration", "120"])
+                              "--json", "--duration", "60"])
     assert code == 0, err
     demo = json.loads(out)["demo"]
     assert demo["state"] == "done" and demo["faults"] == []
