@@ -130,8 +130,15 @@ class GuidanceController:
         """
         cfg = self.config
         current = tuple(joystick_di) if arm_di is None else tuple(arm_di)
-        if not observation.found or observation.confidence < cfg.min_confidence:
-            # Never push towards a target we cannot see.
+        usable = (
+            observation.found
+            and observation.confidence >= cfg.min_confidence
+            # A centre far off any image or a non-finite position is a broken input, not a target.
+            and all(math.isfinite(c) and abs(c) < 1e5 for c in observation.centre_px)
+            and all(math.isfinite(c) for c in current)
+        )
+        if not usable:
+            # Never push towards a target we cannot see (or a position we do not know).
             self.reset()
             return GuidanceOutput(
                 TaskState.IDLE,
@@ -185,7 +192,7 @@ class GuidanceController:
             y_wall = approach_wall(
                 zone,
                 float(current[1]),
-                float(distance),
+                float(distance) if distance is not None else math.inf,
                 cfg.zones,
                 cfg.gains,
                 self._hold_offset_di,
@@ -218,8 +225,10 @@ class GuidanceController:
             self._centred_count = 0
             self._hold_offset_di = None
             return
-        assert distance is not None
-        if width_truncated:
+        if distance is None or not math.isfinite(distance):
+            # No distance (an observation without a usable width): never attract blind.
+            new = TaskState.HOLD
+        elif width_truncated:
             # The object overflows the view sideways: the width is a lower bound, the distance an
             # upper bound. Never attract on it; repel if even the bound is inside the grasp zone.
             new = TaskState.REPEL if distance <= zones.grasp_far_m else TaskState.HOLD

@@ -28,6 +28,7 @@ Reading of the seed's equations (section III):
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, replace
 from enum import Enum
 
@@ -37,7 +38,9 @@ DI_MAX = 10000  # DirectInput full scale: position, coefficient, saturation, for
 
 
 def _clip_di(value: float, low: int = -DI_MAX, high: int = DI_MAX) -> int:
-    return int(min(high, max(low, round(value))))
+    if math.isnan(value):
+        raise ValueError("a wall parameter came out NaN (non-finite input to the guidance law)")
+    return round(min(float(high), max(float(low), value)))  # +-inf clips to the range ends
 
 
 @dataclass(frozen=True)
@@ -176,7 +179,8 @@ class CameraToJoystick:
 
     def apply(self, delta_px: tuple[float, float], depth_m: float | None = None) -> np.ndarray:
         m = np.asarray(self.matrix, dtype=float)
-        out = m @ np.asarray(delta_px, dtype=float)
+        with np.errstate(over="ignore", invalid="ignore"):  # huge errors clip to the walls' range
+            out = m @ np.asarray(delta_px, dtype=float)
         if self.reference_depth_m is not None and depth_m is not None:
             out *= depth_m / self.reference_depth_m
         return out
