@@ -21,6 +21,7 @@ import collections
 import contextlib
 import errno
 import math
+import queue
 import select
 import socket
 import struct
@@ -431,6 +432,8 @@ class _PtyLink:
     def __init__(self, port: PtyPort) -> None:
         self.port = port
         self.url = port.path
+        self._lock = threading.Lock()  # write vs close: never write to a recycled fd number
+        self.closed = False
 
     def line_baud(self) -> int | None:
         try:
@@ -443,15 +446,21 @@ class _PtyLink:
         return self.port.read(4096, timeout_s)
 
     def write(self, data: bytes) -> None:
-        self.port.write(data)
+        with self._lock:
+            if not self.closed:
+                self.port.write(data)
 
     def close(self) -> None:
-        self.port.close()
+        with self._lock:
+            self.closed = True
+            self.port.close()
 
 
 class _TcpClientLink:
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
+        self._lock = threading.Lock()
+        self.closed = False
 
     def line_baud(self) -> int | None:
         return None
@@ -469,6 +478,11 @@ class _TcpClientLink:
         return data or None  # None: the client went away
 
     def write(self, data: bytes) -> None:
+        with self._lock:
+            if not self.closed:
+                self._write_locked(data)
+
+    def _write_locked(self, data: bytes) -> None:
         try:
             self.sock.setblocking(True)
             self.sock.sendall(data)
@@ -479,7 +493,9 @@ class _TcpClientLink:
                 self.sock.setblocking(False)
 
     def close(self) -> None:
-        self.sock.close()
+        with self._lock:
+            self.closed = True
+            self.sock.close()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -560,6 +576,10 @@ class Emulator:
         self._pty: PtyPort | None = None
         self._listener: TcpListener | None = None
         self._line_free_at = 0.0
+        # Output goes through a writer thread, so a paced (slow) line never delays reading
+        # commands: a UART receives while it transmits.
+        self._outbox: queue.Queue[tuple[_PtyLink | _TcpClientLink, bytes] | None] = queue.Queue()
+        self._writer: threading.Thread | None = None
         self.url: str | None = None
 
     # -- protocol state ---------------------------------------------------------------------
@@ -616,7 +636,18 @@ class Emulator:
 
     def _start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="arcos-emulator", daemon=True)
+        self._writer = threading.Thread(target=self._write_loop, name="arcos-emulator-tx",
+                                        daemon=True)
+        self._writer.start()
         self._thread.start()
+
+    def _write_loop(self) -> None:
+        while True:
+            item = self._outbox.get()
+            if item is None:
+                return
+            link, packet = item
+            self._send(link, packet)
 
     def unplug(self) -> None:
         """Pull the cable: close our end of the pty (or the TCP client) while running."""
@@ -631,6 +662,9 @@ class Emulator:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        if self._writer is not None:
+            self._outbox.put(None)
+            self._writer.join(timeout=5.0)
         with self._lock:
             if self._link is not None:
                 self._link.close()
@@ -709,9 +743,8 @@ class Emulator:
                 last = now
                 self.arm.step(now)
                 outgoing += self._periodic(now)
-            # Sending may wait for the (paced) line: never with the lock held.
             for packet in outgoing:
-                self._send(link, packet)
+                self._outbox.put((link, packet))
 
     def _current_link(self, tick_s: float) -> _PtyLink | _TcpClientLink | None:
         with self._lock:
@@ -992,6 +1025,8 @@ class Emulator:
         if not self.is_open or now < self._next_sip_at or self.mute_sips:
             return injected
         self._next_sip_at = max(self._next_sip_at + self.timing.sip_period_s, now)
+        if self._outbox.qsize() > 3:
+            return injected  # the line is saturated (SIP period too short for the baud rate)
         packets = [*injected, self._sip_packet()]
         self.counters.sips_sent += 1
         if self.encoder_mode == 2:

@@ -9,7 +9,8 @@ Figures, each with the baseline it is compared against, measured in the same run
   decoder throughput in packets/s on full SIPs (clean, and with garbage between packets),
       against the most SIPs a 115200-baud line can carry;
   command latency from the API call (set_velocity) to the emulator reading the bytes, over a pty
-      and over TCP, against writing the same bytes straight to the transport.
+      and over TCP, against writing the same bytes straight to the transport; and once more over
+      a pty whose emulator charges the 9600-baud line time (what a real serial link adds).
 """
 
 from __future__ import annotations
@@ -85,8 +86,8 @@ def _percentile(values: list[float], fraction: float) -> float:
     return ordered[min(len(ordered) - 1, int(fraction * len(ordered)))]
 
 
-def bench_latency(kind: str, count: int) -> None:
-    emulator = arcos.Emulator(pace_output=False)
+def bench_latency(kind: str, count: int, paced: bool = False) -> None:
+    emulator = arcos.Emulator(pace_output=paced)
     url = emulator.serve_pty() if kind == "pty" else emulator.serve_tcp()
     robot = arcos.connect(url)
     try:
@@ -113,7 +114,8 @@ def bench_latency(kind: str, count: int) -> None:
             time.sleep(0.002)
         api_ms = statistics.median(api) * 1000
         raw_ms = statistics.median(raw) * 1000
-        print(f"command latency over {kind} (set_velocity -> emulator read, 2 packets): median "
+        label = f"{kind} with 9600-baud line time" if paced else kind
+        print(f"command latency over {label} (set_velocity -> emulator read, 2 packets): median "
               f"{api_ms:.3f} ms, p95 {_percentile(api, 0.95) * 1000:.3f} ms; write returned "
               f"after {statistics.median(api_written) * 1000:.3f} ms")
         print(f"  transport floor (one raw write -> read): median {raw_ms:.3f} ms -> "
@@ -133,6 +135,7 @@ def main() -> int:
     bench_decoder(args.packets)
     bench_latency("pty", args.commands)
     bench_latency("tcp", args.commands)
+    bench_latency("pty", max(20, args.commands // 10), paced=True)
     return 0
 
 
