@@ -212,13 +212,13 @@ class PioneerArm:
             raise ArcosRangeError(f"ARM_HOME: joint {joint} is not 1..6")
         self._require_ready("ARM_HOME")
         self._client.send(Command.ARM_HOME, 255 if joint is None else joint)
-        self._forget_targets(joint)
+        self._expect_home(joint)
 
     def park(self) -> None:
         """ARM_PARK: home, then power off."""
         self._require_ready("ARM_PARK")
         self._client.send(Command.ARM_PARK)
-        self._forget_targets(None)
+        self._expect_home(None)
 
     def stop(self, joint: int | None = None) -> None:
         """ARM_STOP one joint or all (always sent, even if the arm is not ready)."""
@@ -226,6 +226,11 @@ class PioneerArm:
             raise ArcosRangeError(f"ARM_STOP: joint {joint} is not 1..6")
         self._client.send(Command.ARM_STOP, 255 if joint is None else joint)
         self._forget_targets(joint)
+
+    def _expect_home(self, joint: int | None) -> None:
+        joints = self._require_info().joints
+        for j in range(1, NUM_JOINTS + 1) if joint is None else (joint,):
+            self._commanded_ticks[j] = joints[j - 1].home_ticks
 
     def _forget_targets(self, joint: int | None) -> None:
         if joint is None:

@@ -12,7 +12,7 @@ from telehaptic.drivers.arcos import codec
 from telehaptic.drivers.arcos.arm import PLAYER_LINK_LENGTHS_M
 from telehaptic.drivers.arcos.codec import ArmJointInfo
 
-FAST = arcos.EmulatorTiming(sip_period_s=0.05, watchdog_s=1.0, arm_power_settle_s=0.1,
+FAST = arcos.EmulatorTiming(sip_period_s=0.1, watchdog_s=1.0, arm_power_settle_s=0.1,
                             arm_init_s=0.05, arm_check_s=0.05)
 CLIENT = {"lost_link_s": 1.5, "keepalive_period_s": 0.2}
 INFO = ArmJointInfo(speed=20, home_ticks=128, min_ticks=40, center_ticks=128, max_ticks=220,
@@ -105,7 +105,6 @@ def test_arm_start_move_and_truth(emulator):
         assert arm.joint_positions_deg() == pytest.approx([0, 30.375, -59.625, 0, -59.625])
         arm.set_speed(1, 5)
         arm.set_joint_positions_deg([10, 20, -50, 5, -40])
-        assert arm.wait_for_status().status.any_moving or arm.wait_for_status().status.any_moving
         arm.wait_until_still(10.0)
         measured = arm.joint_positions_rad()
         truth = emulator.arm_joint_angles_rad()
@@ -139,6 +138,28 @@ def test_move_camera_steps_the_true_camera_in_its_image_plane(emulator):
         # Servo ticks are ~1.1 deg: a few millimetres of quantisation at the camera.
         assert step_in_camera == pytest.approx([0.04, 0.0, 0.0], abs=0.012)
         assert float(r0[:, 2] @ r1[:, 2]) > math.cos(math.radians(5))
+
+
+def test_emulated_servo_steps_one_tick_per_step_delay_and_reports_moving():
+    arm = arcos.emulator.EmulatedArm(True, arcos.emulator.DEFAULT_ARM_JOINTS,
+                                     arcos.EmulatorTiming(arm_power_settle_s=0.0, arm_init_s=0.0),
+                                     "aria", "v")
+    arm.handle(codec.Command.ARM_POWER, 1, 0.0)
+    arm.handle(codec.Command.ARM_INIT, None, 0.0)
+    arm.step(0.0)
+    arm.handle(codec.Command.ARM_SPEED, (2 << 8) | 10, 0.0)  # joint 2: 10 ms per tick
+    arm.handle(codec.Command.ARM_POS, (2 << 8) | 111, 0.0)  # 101 -> 111: 10 ticks
+    arm.step(0.0)
+    arm.step(0.045)  # steps due at 0, 10, 20, 30, 40 ms
+    assert round(arm.ticks[1]) == 106
+    [packet] = codec.PacketDecoder().feed(arm.status_packet())
+    status = codec.parse_arm_packet(packet).status
+    assert status.moving == (False, True, False, False, False, False) and status.powered
+    arm.step(0.2)
+    assert round(arm.ticks[1]) == 111 and not arm.any_moving()
+    arm.handle(codec.Command.ARM_POS, (2 << 8) | 250, 0.3)  # beyond max 220: clamped
+    arm.step(2.0)
+    assert round(arm.ticks[1]) == 220
 
 
 def test_arm_refuses_out_of_range_and_unpowered_motion(emulator):
