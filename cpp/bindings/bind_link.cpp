@@ -18,6 +18,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -481,7 +482,14 @@ void bind_link(py::module_& m) {
              config.max_datagrams_per_poll = max_datagrams_per_poll;
              config.clock_sharing = parse_clock_sharing(clock_sharing);
              config.receive_buffer_bytes = receive_buffer_bytes;
-             return std::make_unique<PyLinkEndpoint>(config);
+             try {
+               return std::make_unique<PyLinkEndpoint>(config);
+             } catch (const std::system_error& error) {
+               // A socket that cannot be created or bound is an OSError with its errno.
+               PyErr_SetObject(PyExc_OSError,
+                               py::make_tuple(error.code().value(), error.what()).ptr());
+               throw py::error_already_set();
+             }
            }),
            py::arg("role"), py::arg("local_host") = "0.0.0.0", py::arg("local_port") = 0,
            py::arg("peer_host") = py::none(), py::arg("peer_port") = 0,

@@ -1,0 +1,344 @@
+"""LinkEndpoint over real UDP sockets on loopback, from Python (the slave's view), and through
+the impairing relay. Peers are played by plain sockets sending bytes built by an independent
+`struct` encoder, so the endpoint is checked against the documented layout, not only itself.
+No test asserts on timing; waits are bounded polls."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import socket
+import struct
+import threading
+import time
+
+import pytest
+
+from telehaptic import core
+from telehaptic.grasp.relay import Impairment, UdpRelay
+
+LOCAL = "127.0.0.1"
+
+
+def reference_feedback(sequence: int, *, echo_ns: int = 0, hold_ns: int = 0,
+                       key: bytes | None = None, force_n: float = 1.0) -> bytes:
+    """A slave feedback packet from the layout table alone."""
+    header = struct.pack("<4sBBBBIqqq", b"THLK", 1, 2, 1 if key else 0, 0, sequence,
+                         time.monotonic_ns(), echo_ns, hold_ns)
+    payload = struct.pack("<BBBB4d3dd3d3d3ddd", 0x01, 2, 0x07, 0, 0.1, 0.2, 0.3, 0.0,
+                          force_n, force_n, force_n, force_n, 1e4, 2e4, 3e4, 1, 2, 3,
+                          1.5, 1.5, 1.5, 2e4, 0.5)
+    body = header + payload
+    if key:
+        body += hmac.new(key, body, hashlib.sha256).digest()[:16]
+    return body
+
+
+def reference_command(sequence: int) -> bytes:
+    header = struct.pack("<4sBBBBIqqq", b"THLK", 1, 1, 0, 0, sequence, time.monotonic_ns(), 0, 0)
+    payload = struct.pack("<BBH4d4ddd", 0x0F, 0x03, 0, 0.1, 0.2, 0.3, 0.4, 0, 0, 0, 0, 2.0, 1.0)
+    return header + payload
+
+
+class RawPeer:
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((LOCAL, 0))
+        self.port = self.sock.getsockname()[1]
+
+    def send(self, endpoint: core.LinkEndpoint, data: bytes) -> None:
+        self.sock.sendto(data, (LOCAL, endpoint.local_port))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture
+def peer():
+    p = RawPeer()
+    yield p
+    p.close()
+
+
+def poll_until(endpoint: core.LinkEndpoint, received: int, timeout_s: float = 5.0) -> None:
+    """Poll until `received` datagrams in all have been read (bounded, generous)."""
+    deadline = time.monotonic() + timeout_s
+    while endpoint.stats()["received"] < received and time.monotonic() < deadline:
+        endpoint.wait_readable(0.05)
+        endpoint.poll()
+    assert endpoint.stats()["received"] >= received
+
+
+def pair(**kwargs) -> tuple[core.LinkEndpoint, core.LinkEndpoint]:
+    master = core.LinkEndpoint("master", LOCAL, **kwargs)
+    slave = core.LinkEndpoint("slave", LOCAL, **kwargs)
+    master.set_peer(LOCAL, slave.local_port)
+    slave.set_peer(LOCAL, master.local_port)
+    return master, slave
+
+
+def command(k: int) -> core.MasterCommand:
+    c = core.MasterCommand()
+    c.selected = 0x07
+    c.target_rad = [0.001 * k, 0.002 * k, 0.003 * k, 0.0]
+    c.k_p = 2.5
+    return c
+
+
+def feedback(force_n: float) -> core.SlaveFeedback:
+    f = core.SlaveFeedback()
+    f.grasp_force_n = [force_n, force_n, force_n]
+    f.feedback_force_n = force_n
+    f.phase = core.LinkPhase.GRASPING
+    return f
+
+
+def test_configuration_errors_name_the_problem() -> None:
+    with pytest.raises(ValueError, match="role must be 'master' or 'slave'"):
+        core.LinkEndpoint("boss", LOCAL)
+    with pytest.raises(ValueError, match="timeout_s"):
+        core.LinkEndpoint("slave", LOCAL, timeout_s=-1.0)
+    with pytest.raises(ValueError, match="empty key"):
+        core.LinkEndpoint("slave", LOCAL, key=b"")
+    with pytest.raises(ValueError, match="clock_sharing"):
+        core.LinkEndpoint("slave", LOCAL, clock_sharing="maybe")
+    with pytest.raises(ValueError, match="cannot resolve"):
+        core.LinkEndpoint("slave", LOCAL, peer_host="no.such.host.invalid", peer_port=9)
+    busy = core.LinkEndpoint("slave", LOCAL)
+    with pytest.raises(OSError):
+        core.LinkEndpoint("slave", LOCAL, busy.local_port)
+    lonely = core.LinkEndpoint("slave", LOCAL)
+    assert lonely.send_feedback(feedback(1.0)) == "no_peer"
+    assert lonely.send_command(command(0)) == "wrong_role"
+    assert lonely.latest() is None
+    assert lonely.stats()["since_last_valid_s"] is None
+    assert not lonely.link_ok()
+
+
+def test_loopback_exchange_in_both_directions_with_rtt() -> None:
+    master, slave = pair()
+    for k in range(30):
+        assert master.send_command(command(k)) == "sent"
+        poll_until(slave, k + 1)
+        latest = slave.latest()
+        assert latest.header.kind == core.LinkPacketKind.MASTER_COMMAND
+        assert latest.command.target_rad[0] == pytest.approx(0.001 * k)
+        assert slave.send_feedback(feedback(0.1 * k)) == "sent"
+        poll_until(master, k + 1)
+        assert master.latest().feedback.feedback_force_n == pytest.approx(0.1 * k)
+    stats = master.stats()
+    assert stats["accepted"] == 30 and stats["dropped"] == 0 and stats["lost"] == 0
+    assert stats["link_ok"] and stats["clocks_shared"]
+    assert stats["rtt"]["count"] == 30
+    assert 0 <= stats["rtt"]["min_s"] <= stats["rtt"]["p50_s"] <= stats["rtt"]["max_s"]
+    assert stats["one_way"]["count"] == 30
+    assert set(stats["dropped_by_reason"]) == set(core.LINK_REJECT_REASONS) - {"none"}
+    # The echo chain: each feedback echoed the newest command's own timestamp.
+    assert master.latest().header.echo_time_ns == slave.latest().header.sender_time_ns
+
+
+def test_the_endpoint_accepts_packets_built_from_the_layout_alone(peer) -> None:
+    slave = core.LinkEndpoint("slave", LOCAL, peer_host=LOCAL, peer_port=peer.port)
+    peer.send(slave, reference_command(41))
+    poll_until(slave, 1)
+    got = slave.latest()
+    assert got.header.sequence == 41
+    assert got.command.target_rad == [0.1, 0.2, 0.3, 0.4]
+    assert (got.command.selected, got.command.master_flags, got.command.k_p) == (0x0F, 0x03, 2.0)
+
+
+def test_wrong_peer_garbage_and_wrong_kind_are_dropped_and_counted(peer) -> None:
+    master = core.LinkEndpoint("master", LOCAL, peer_host=LOCAL, peer_port=peer.port)
+    intruder = RawPeer()
+    try:
+        intruder.send(master, reference_feedback(1))
+        peer.send(master, b"\x00" * 5)
+        peer.send(master, reference_command(1))  # a master command sent to the master
+        peer.send(master, reference_feedback(1)[:-1])
+        poll_until(master, 4)
+    finally:
+        intruder.close()
+    stats = master.stats()
+    by_reason = stats["dropped_by_reason"]
+    assert by_reason["wrong_peer"] == 1
+    assert by_reason["too_short"] == 1
+    assert by_reason["wrong_kind"] == 1
+    assert by_reason["bad_size"] == 1
+    assert stats["accepted"] == 0 and stats["dropped"] == 4
+    assert master.latest() is None
+
+
+def test_bad_mac_and_missing_mac_are_dropped(peer) -> None:
+    key = b"shared secret"
+    master = core.LinkEndpoint("master", LOCAL, peer_host=LOCAL, peer_port=peer.port, key=key)
+    assert master.authenticated
+    peer.send(master, reference_feedback(1, key=b"guessed secret"))
+    peer.send(master, reference_feedback(2))
+    tampered = bytearray(reference_feedback(3, key=key))
+    tampered[80] ^= 0x40  # a force byte altered in flight
+    peer.send(master, bytes(tampered))
+    peer.send(master, reference_feedback(4, key=key))
+    poll_until(master, 4)
+    by_reason = master.stats()["dropped_by_reason"]
+    assert by_reason["bad_mac"] == 2
+    assert by_reason["missing_mac"] == 1
+    assert master.stats()["accepted"] == 1
+    assert master.latest().header.sequence == 4 and master.latest().header.authenticated
+
+
+def test_stale_duplicate_and_reordered_packets_are_dropped_and_counted(peer) -> None:
+    master = core.LinkEndpoint("master", LOCAL, peer_host=LOCAL, peer_port=peer.port)
+    for n, sequence in enumerate([100, 101, 101, 104, 102, 102, 105, 3], start=1):
+        peer.send(master, reference_feedback(sequence, force_n=float(sequence)))
+        poll_until(master, n)
+    stats = master.stats()
+    by_reason = stats["dropped_by_reason"]
+    assert by_reason["duplicate"] == 2  # the second 101 and the second 102
+    assert by_reason["reordered"] == 1  # 102 after 104
+    assert by_reason["stale"] == 1  # 3: beyond the 64-packet window
+    assert stats["accepted"] == 4  # 100, 101, 104, 105
+    assert stats["lost"] == 1  # 103 never came (102 did, late)
+    assert master.latest().feedback.feedback_force_n == 105.0  # the newest is what is kept
+
+
+def test_timeout_makes_the_link_not_ok_and_packets_bring_it_back(peer) -> None:
+    master = core.LinkEndpoint("master", LOCAL, peer_host=LOCAL, peer_port=peer.port)
+    assert master.timeout_s == pytest.approx(0.05)
+    peer.send(master, reference_feedback(1))
+    poll_until(master, 1)
+    last = master.last_valid_ns()
+    assert master.link_ok(last + 49_000_000)
+    assert not master.link_ok(last + 51_000_000)
+    late = master.stats(last + 51_000_000)
+    assert not late["link_ok"] and late["since_last_valid_s"] == pytest.approx(0.051)
+    peer.send(master, reference_feedback(2))
+    poll_until(master, 2)
+    assert master.link_ok(master.last_valid_ns() + 1_000_000)
+    assert master.last_valid_ns() > last
+
+
+def test_socket_waits_release_the_gil() -> None:
+    master, slave = pair()
+    result: dict[str, bool] = {}
+
+    def wait() -> None:
+        result["readable"] = slave.wait_readable(10.0)
+
+    waiter = threading.Thread(target=wait)
+    waiter.start()
+    # If wait_readable held the GIL this thread could not run until the 10 s timeout expired,
+    # and the waiter would then report nothing readable.
+    sent = master.send_command(command(1))
+    waiter.join(timeout=20.0)
+    assert sent == "sent"
+    assert result == {"readable": True}
+
+
+def test_link_loss_through_the_relay_times_out_and_recovers() -> None:
+    master = core.LinkEndpoint("master", LOCAL, timeout_s=0.05)
+    slave = core.LinkEndpoint("slave", LOCAL, timeout_s=0.05)
+    with UdpRelay((LOCAL, master.local_port), (LOCAL, slave.local_port), seed=1) as relay:
+        master.set_peer(*relay.a_address)
+        slave.set_peer(*relay.b_address)
+
+        def exchange(until, limit_s: float = 10.0) -> None:
+            deadline = time.monotonic() + limit_s
+            k = 0
+            while not until() and time.monotonic() < deadline:
+                master.send_command(command(k))
+                slave.poll()
+                slave.send_feedback(feedback(1.0))
+                master.wait_readable(0.002)
+                master.poll()
+                k += 1
+
+        exchange(lambda: master.link_ok() and slave.link_ok())
+        assert master.link_ok() and slave.link_ok()
+        relay.set_impairment("both", Impairment(loss=1.0))  # the cable is pulled
+        exchange(lambda: not master.link_ok() and not slave.link_ok())
+        assert not master.link_ok() and not slave.link_ok()
+        before = master.stats()["accepted"]
+        relay.set_impairment("both", Impairment())
+        exchange(lambda: master.link_ok() and slave.link_ok())
+        assert master.link_ok() and slave.link_ok()
+        assert master.stats()["accepted"] > before
+        assert master.stats()["lost"] > 0  # the outage shows as a sequence gap
+        assert master.stats()["resyncs"] == 0  # the same stream continued
+
+
+def run_through_relay(impairment: Impairment, packets: int, seed: int):
+    """Master sends `packets` commands at about 1 kHz through the relay; the slave answers."""
+    master = core.LinkEndpoint("master", LOCAL)
+    slave = core.LinkEndpoint("slave", LOCAL)
+    relay = UdpRelay((LOCAL, master.local_port), (LOCAL, slave.local_port),
+                     impairment, seed=seed).start()
+    try:
+        master.set_peer(*relay.a_address)
+        slave.set_peer(*relay.b_address)
+        next_send = time.monotonic()
+        for k in range(packets):
+            assert master.send_command(command(k)) == "sent"
+            if slave.poll():
+                slave.send_feedback(feedback(1.0))
+            master.poll()
+            # After a stall, resume at 1 kHz instead of bursting to catch up (a burst would
+            # let more than the 64-packet window overtake a held-back datagram).
+            next_send = max(next_send + 0.001, time.monotonic())
+            delay = next_send - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        # Let the relay's queue empty, then read what is left (bounded wait).
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            stats = relay.stats()
+            s = stats["a_to_b"]
+            if (s["received"] == packets and stats["queued"]["datagrams"] == 0
+                    and s["forwarded"] + s["lost"] >= s["received"] + s["duplicated"]):
+                break
+            slave.poll()
+            time.sleep(0.005)
+        slave.poll()
+        master.poll()
+        return master, slave, relay.stats()
+    finally:
+        relay.stop()
+
+
+def test_relay_at_20ms_and_5_percent_loss_keeps_delivering_and_counts_losses() -> None:
+    master, slave, relay_stats = run_through_relay(Impairment(delay_s=0.020, loss=0.05),
+                                                   packets=600, seed=8)
+    a_to_b = relay_stats["a_to_b"]
+    assert a_to_b["received"] == 600
+    assert 10 <= a_to_b["lost"] <= 60  # 5 % of 600, seeded
+    s = slave.stats()
+    assert s["dropped"] == 0
+    assert s["accepted"] == a_to_b["forwarded"] == 600 - a_to_b["lost"]
+    # Every dropped command before the last delivered one shows as a sequence gap.
+    lost_ordinals = set(a_to_b["lost_ordinals"])
+    last_delivered = max(set(range(600)) - lost_ordinals)
+    assert s["lost"] == sum(1 for i in lost_ordinals if i < last_delivered)
+    assert s["newest_sequence_accepted"] == last_delivered
+    # The round trip crosses the relay twice: at least 40 ms (histogram resolution ~3 %).
+    rtt = master.stats()["rtt"]
+    assert rtt["count"] > 0
+    assert rtt["p50_s"] >= 0.040 * 0.97
+    # The same on the way back: the slave's feedback sequence equals the relay's b_to_a ordinal.
+    m = master.stats()
+    assert m["dropped"] == 0
+    newest = m["newest_sequence_accepted"]
+    assert m["lost"] == sum(1 for i in relay_stats["b_to_a"]["lost_ordinals"] if i < newest)
+
+
+def test_relay_duplication_and_reordering_are_dropped_and_nothing_is_lost() -> None:
+    impairment = Impairment(delay_s=0.002, duplicate=0.1, reorder=0.1, reorder_extra_s=0.004)
+    _, slave, relay_stats = run_through_relay(impairment, packets=400, seed=3)
+    a_to_b = relay_stats["a_to_b"]
+    assert a_to_b["duplicated"] > 0 and a_to_b["reordered"] > 0 and a_to_b["lost"] == 0
+    s = slave.stats()
+    by_reason = s["dropped_by_reason"]
+    assert by_reason["duplicate"] == a_to_b["duplicated"]
+    assert by_reason["stale"] == 0
+    # Every distinct command arrived: either accepted in order or dropped as late.
+    assert s["accepted"] + by_reason["reordered"] == 400
+    assert s["lost"] == 0  # late arrivals are not losses
+    assert s["newest_sequence_accepted"] == 399
