@@ -6,8 +6,10 @@ import argparse
 import io
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from contextlib import redirect_stderr, redirect_stdout
 
 import pytest
@@ -69,7 +71,7 @@ def fake_factories(monkeypatch, tmp_path):
 
 
 def test_all_runs_every_enabled_factory_and_prints_json_summary(fake_factories):
-    code, out, err = run_cli(["--sim", "--json", "--duration", "60"])
+    code, out, err = run_cli(["--sim", "--json", "--duration", "15"])
     assert code == 0
     summary = json.loads(out)
     assert set(summary) == {"alpha", "beta", "beta1"}
@@ -77,14 +79,14 @@ def test_all_runs_every_enabled_factory_and_prints_json_summary(fake_factories):
     assert summary["alpha"]["status"]["summary"] == "poll 3"
     assert "event=service_ready" in err  # logs go to stderr with --json
     context, made = fake_factories["beta"]
-    assert context.sim is True and context.duration_s == 60
+    assert context.sim is True and context.duration_s == 15
     assert made[0].calls == ["start", "stop"]
 
 
 def test_disabled_factory_is_left_out_of_all(fake_factories, tmp_path):
     config = tmp_path / "c.toml"
     config.write_text("[guidance]\nenabled = false\n")
-    code, out, _ = run_cli(["--config", str(config), "--json", "--duration", "60"])
+    code, out, _ = run_cli(["--config", str(config), "--json", "--duration", "15"])
     assert code == 0
     assert set(json.loads(out)) == {"alpha"}
     assert fake_factories["alpha"][0].sim is False
@@ -116,7 +118,7 @@ def test_demo_session_end_to_end_with_recording(tmp_path, monkeypatch):
     config.write_text(f'[recording]\nenabled = true\ndirectory = "{tmp_path / "rec"}"\n'
                       "snapshot_rate_hz = 50\n")
     code, out, err = run_cli(["--config", str(config), "--sim", "--session", "demo",
-                              "--json", "--duration", "60"])
+                              "--json", "--duration", "15"])
     assert code == 0, err
     demo = json.loads(out)["demo"]
     assert demo["state"] == "done" and demo["faults"] == []
@@ -146,3 +148,46 @@ def test_run_as_a_command_line_program(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "summary:" in result.stdout
     assert "demo: done | complete 5/5" in result.stdout
+
+
+def test_status_of_a_running_daemon_then_sigterm(tmp_path):
+    """The real programs: `telehaptic run` serving its socket, `telehaptic status` asking it,
+    SIGTERM ending the run in order with exit 0."""
+    runtime = tmp_path / "rt"
+    env = {**os.environ, "RUNTIME_DIRECTORY": str(runtime)}
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "telehaptic", "run", "--sim", "--session", "demo",
+         "--duration", "60", "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    socket_path = runtime / "status.sock"
+    try:
+        document = None
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if socket_path.exists():
+                asked = subprocess.run(
+                    [sys.executable, "-m", "telehaptic", "status", "--json"],
+                    capture_output=True, text=True, env=env, timeout=60, check=False)
+                if asked.returncode == 0:
+                    document = json.loads(asked.stdout)
+                    demo = document["sessions"]["demo"]
+                    if demo["state"] == "running" and demo["status"].get("iteration", 0) >= 1:
+                        break
+            time.sleep(0.1)
+        assert document is not None, "the daemon never answered"
+        assert document["sessions"]["demo"]["status"]["loops"]["estimator"]["period_s"] == 0.5
+        text = subprocess.run([sys.executable, "-m", "telehaptic", "status"],
+                              capture_output=True, text=True, env=env, timeout=60, check=False)
+        assert text.returncode == 0
+        assert "demo: running | estimating" in text.stdout
+        daemon.send_signal(signal.SIGTERM)
+        out, err = daemon.communicate(timeout=60)
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+            daemon.wait()
+    assert daemon.returncode == 0, err
+    assert "event=service_stopping reason=SIGTERM" in err
+    assert json.loads(out)["demo"]["state"] == "stopped"
+    assert not socket_path.exists()
