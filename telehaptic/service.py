@@ -598,7 +598,7 @@ class Service:
         stop_ok = self._stop_session(slot)
         if safe_error is not None or not stop_ok:
             self._set_state(slot, SlotState.STUCK, reason="safe state not confirmed"
-                            if safe_error is not None else "stop() failed to return")
+                            if safe_error is not None else "the session could not be stopped")
             return
         slot.attempts += 1
         limit = self.settings.restart_max_attempts
@@ -620,8 +620,26 @@ class Service:
         return error
 
     def _stop_session(self, slot: _Slot) -> bool:
-        """stop() with a timeout; a raise is logged (devices were already made safe), a hang
-        is fatal for the slot."""
+        """stop() with a timeout; False if the session could not be stopped for sure.
+
+        A raise is only logged (devices were already made safe). A hang is fatal for the slot.
+        A start() still running in its worker must end once stop() has run (stop is how it is
+        aborted); if it then returned after all, whatever it opened is stopped again. A start()
+        that outlives stop() is fatal too: it could bring a device up unsupervised.
+        """
+        ok = self._call_stop(slot)
+        worker = slot.worker
+        if worker is not None and worker.is_alive():
+            worker.join(self.settings.stop_timeout_s)
+            if worker.is_alive():
+                self.log.error("start_hung", session=slot.name,
+                               error=f"start() still running {self.settings.stop_timeout_s:g} s "
+                               "after stop()")
+                return False
+            ok = self._call_stop(slot) and ok
+        return ok
+
+    def _call_stop(self, slot: _Slot) -> bool:
         error = _call_with_timeout(slot.session.stop, self.settings.stop_timeout_s,
                                    f"stop-{slot.name}")
         if error is None:

@@ -75,6 +75,7 @@ class FakeSession:
         self.release = threading.Event()
         self.status_error: BaseException | None = None
         self.safe_state_error: BaseException | None = None
+        self.stop_releases_start = True  # False: a start() that stop() cannot abort
         self.running = False
 
     def start(self):
@@ -89,7 +90,8 @@ class FakeSession:
 
     def stop(self):
         self.log.add(self.name, "stop")
-        self.release.set()
+        if self.stop_releases_start:
+            self.release.set()
         self.running = False
 
     def safe_state(self):
@@ -414,6 +416,39 @@ def test_start_that_hangs_times_out_into_a_fault():
     assert events(stream, "session_fault")[0]["kind"] == "timeout"
     calls = session.log.of("fake")
     assert calls[:3] == ["start", "safe_state", "stop"]
+
+
+def test_start_that_outlives_stop_leaves_the_session_stuck(notify_socket):
+    path, _ = notify_socket
+    session = FakeSession()
+    session.start_hang.set()
+    session.stop_releases_start = False
+    notifier = Notifier(environ={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "20000"})
+    log, stream = quiet_log()
+    service = Service([session], fast_settings(stop_timeout_s=0.05), log, notifier)
+    try:
+        code = service.run()  # ends: its only session is stuck
+        assert code == 1
+        assert slot_state(service, "fake") == "stuck"
+        assert events(stream, "start_hung")
+        assert not service._all_safe_and_healthy()  # the watchdog would be withheld
+    finally:
+        session.release.set()
+
+
+def test_start_that_returns_after_stop_is_stopped_again():
+    session = FakeSession()
+    session.start_hang.set()
+    log, stream = quiet_log()
+    service = Service([session], fast_settings(stop_timeout_s=0.05), log, Notifier(environ={}))
+    thread, _ = run_in_thread(service)
+    wait_for(lambda: events(stream, "session_fault"), what="the timeout fault")
+    session.start_hang.clear()
+    service.request_stop()
+    thread.join(WAIT_S)
+    calls = session.log.of("fake")
+    # stop() aborted the hanging start(), which then returned: stopped once more.
+    assert calls[:4] == ["start", "safe_state", "stop", "stop"]
 
 
 def test_done_sessions_end_the_run_with_exit_0():
