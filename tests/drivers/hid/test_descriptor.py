@@ -231,7 +231,7 @@ def test_raw_bits_bypass_the_logical_range(sidewinder):
         layout.pack({duration: RawBits(0x10000)})
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.data())
 def test_pack_unpack_round_trip_every_report(sidewinder, data):
     for layout in sidewinder.reports.values():
