@@ -22,6 +22,8 @@ from telehaptic._core import (
     encode_falcon_device_frame,
     encode_falcon_host_frame,
     evaluate_force_law,
+    falcon_fk_benchmark,
+    falcon_tick_benchmark,
     measure_sleep_floor,
     motion_mapping_gain,
 )
@@ -44,6 +46,8 @@ __all__ += [
     "encode_falcon_device_frame",
     "encode_falcon_host_frame",
     "evaluate_force_law",
+    "falcon_fk_benchmark",
+    "falcon_tick_benchmark",
     "measure_sleep_floor",
 ]
 

@@ -5,6 +5,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <stdexcept>
@@ -186,6 +187,35 @@ class RecordingHook final : public FalconTickHook {
   std::vector<RecordedTick> records_;
   double grasp_force_n_;
   std::atomic<std::size_t> count_{0};
+};
+
+// A device double for the work-per-tick benchmark: answers every frame at once with a homed
+// report whose encoders sweep slowly (so forward kinematics does real warm-started work).
+class ReplayChannel final : public FalconChannel {
+ public:
+  bool send(const falcon::Frame&) noexcept override {
+    falcon::DeviceReport r;
+    const double phase = 0.002 * static_cast<double>(count_++);
+    for (std::size_t i = 0; i < 3; ++i) {
+      r.encoder_ticks[i] = static_cast<std::int16_t>(
+          std::lround(-516.0 + 150.0 * std::sin(phase + 2.0 * static_cast<double>(i))));
+    }
+    r.homed_axes = 0x7;
+    reply_ = falcon::encode_device(r);
+    pending_ = true;
+    return true;
+  }
+  long receive(std::uint8_t* buffer, std::size_t capacity, std::int64_t) noexcept override {
+    if (!pending_ || capacity < reply_.size()) return 0;
+    std::copy(reply_.begin(), reply_.end(), buffer);
+    pending_ = false;
+    return static_cast<long>(reply_.size());
+  }
+
+ private:
+  falcon::Frame reply_{};
+  bool pending_ = false;
+  std::uint64_t count_ = 0;
 };
 
 // Owns what the loop's channel points at, so Python lifetimes cannot dangle.
@@ -558,6 +588,73 @@ void bind_falcon(py::module_& m) {
         }
         return out;
       });
+
+  m.def(
+      "falcon_tick_benchmark",
+      [](std::size_t ticks, const ForceLawConfig& law) {
+        // The loop's whole tick (receive + parse, FK, velocity, buttons, eq. 5, force law,
+        // envelope, J^T F, int16 counts, frame encode, send) against a replay device.
+        if (const char* problem = validate(law)) throw std::invalid_argument(problem);
+        py::gil_scoped_release release;
+        FalconLoopConfig config;
+        config.rt.priority = 0;
+        config.rt.lock_memory = false;
+        FalconLoop loop(config, std::make_unique<ReplayChannel>());
+        loop.set_force_law(law);
+        loop.on_start();
+        LogHistogram histogram;
+        const std::int64_t base = monotonic_now_ns();
+        for (std::size_t i = 0; i < ticks; ++i) {
+          TickInfo info;
+          info.tick = i;
+          info.period_s = 0.001;
+          info.nominal_period_s = 0.001;
+          info.wake_ns = base + static_cast<std::int64_t>(i) * 1'000'000;
+          const std::int64_t t0 = monotonic_now_ns();
+          loop.run_one_tick(info);
+          histogram.record(monotonic_now_ns() - t0);
+        }
+        return std::make_tuple(histogram.mean_ns() * 1e-9, static_cast<double>(histogram.percentile_ns(0.5)) * 1e-9,
+                               static_cast<double>(histogram.percentile_ns(0.99)) * 1e-9);
+      },
+      py::arg("ticks"), py::arg("law"),
+      "Mean, p50, p99 seconds per Falcon tick against a replay device (no thread, no sleep).");
+  m.def(
+      "falcon_fk_benchmark",
+      [](std::size_t solves) {
+        // Warm-started forward kinematics along a slow circle, as the loop sees it at 1 kHz.
+        py::gil_scoped_release release;
+        const FalconKinematics k;
+        std::vector<Vec3> thetas;
+        thetas.reserve(1000);
+        for (int i = 0; i < 1000; ++i) {
+          const double a = 0.00628 * i;
+          thetas.push_back(k.inverse(Vec3(0.02 * std::cos(a), 0.02 * std::sin(a), 0.12)).theta_rad);
+        }
+        Vec3 guess = FalconKinematics::workspace_centre_m();
+        std::size_t converged = 0;
+        long iterations = 0;
+        // Batches of 100 solves; the median batch, so that preemption on a loaded machine
+        // does not masquerade as solver time.
+        LogHistogram batches;
+        constexpr std::size_t kBatch = 100;
+        const std::size_t count = std::max<std::size_t>(solves / kBatch, 1);
+        for (std::size_t b = 0; b < count; ++b) {
+          const std::int64_t t0 = monotonic_now_ns();
+          for (std::size_t j = 0; j < kBatch; ++j) {
+            const ForwardResult r = k.forward(thetas[(b * kBatch + j) % thetas.size()], guess, 20, 1e-9);
+            guess = r.position_m;
+            converged += r.converged ? 1U : 0U;
+            iterations += r.iterations;
+          }
+          batches.record(monotonic_now_ns() - t0);
+        }
+        const double total = static_cast<double>(count * kBatch);
+        const double per_solve = static_cast<double>(batches.percentile_ns(0.5)) * 1e-9 / kBatch;
+        return std::make_tuple(per_solve, static_cast<double>(iterations) / total,
+                               static_cast<double>(converged) == total);
+      },
+      py::arg("solves"), "(median seconds per solve, mean iterations, all converged).");
 
   py::class_<PyFalconLoop>(m, "FalconLoop", "The 1 kHz Falcon render loop (C++ thread).")
       .def_static(
