@@ -70,24 +70,40 @@ class InstallItem:
     overwrite: bool = True
 
 
-def _unit_text(source: Path, command: str) -> str:
+def _unit_text(source: Path, command: str, groups: set[str] | None = None) -> str:
+    """The unit with ExecStart pointed at `command`; with `groups`, SupplementaryGroups= keeps
+    only the groups that exist (systemd refuses to start a unit naming a missing group)."""
     text = source.read_text(encoding="utf-8")
     pattern = re.compile(r"^(ExecStart=)" + re.escape(DEFAULT_EXEC) + r"(\s)", re.MULTILINE)
     if not pattern.search(text):
         raise ValueError(f"{source}: no 'ExecStart={DEFAULT_EXEC} ...' line to point at "
                          f"{command}")
-    return pattern.sub(lambda m: m.group(1) + command + m.group(2), text)
+    text = pattern.sub(lambda m: m.group(1) + command + m.group(2), text)
+    if groups is not None:
+        def keep_existing(match: re.Match[str]) -> str:
+            kept = [g for g in match.group(1).split() if g in groups]
+            return "SupplementaryGroups=" + " ".join(kept)
+
+        text = re.sub(r"^SupplementaryGroups=(.*)$", keep_existing, text, flags=re.MULTILINE)
+    return text
 
 
-def plan_install(prefix: Path, source_dir: Path | None = None,
-                 command: str | None = None) -> list[InstallItem]:
+def existing_groups() -> set[str]:
+    import grp
+
+    return {entry.gr_name for entry in grp.getgrall()}
+
+
+def plan_install(prefix: Path, source_dir: Path | None = None, command: str | None = None,
+                 groups: set[str] | None = None) -> list[InstallItem]:
+    """What to write where. `groups`: the groups that exist on the target (None: keep all)."""
     from telehaptic.config import example_toml
 
     source_dir = source_dir or system_files_dir()
     command = command or telehaptic_command()
     unit = source_dir / UNIT_NAME
     items = [InstallItem(str(unit), prefix / "etc/systemd/system" / UNIT_NAME,
-                         _unit_text(unit, command).encode(), 0o644)]
+                         _unit_text(unit, command, groups).encode(), 0o644)]
     for rule in sorted((source_dir / "udev").glob("*.rules")):
         items.append(InstallItem(str(rule), prefix / "etc/udev/rules.d" / rule.name,
                                  rule.read_bytes(), 0o644))
@@ -117,8 +133,8 @@ def _ensure_user(dry_run: bool) -> None:
             grp.getgrnam(name)
             groups.append(name)
         except KeyError:
-            print(f"  note: group {name!r} does not exist here; drop it from the unit's "
-                  "SupplementaryGroups= or create it")
+            print(f"  note: group {name!r} does not exist here; left out of the unit's "
+                  "SupplementaryGroups= (create it and reinstall if a device needs it)")
     try:
         pwd.getpwnam(SERVICE_USER)
         print(f"  user {SERVICE_USER!r} exists")
@@ -151,12 +167,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    real_root = args.prefix.resolve() == Path("/")
     try:
-        items = plan_install(args.prefix, command=args.command)
+        # On this machine, name only the groups it has; a staging prefix keeps them all.
+        items = plan_install(args.prefix, command=args.command,
+                             groups=existing_groups() if real_root else None)
     except (FileNotFoundError, ValueError) as exc:
         print(f"install-service: {exc}", file=sys.stderr)
         return 1
-    real_root = args.prefix.resolve() == Path("/")
     verb = "would install" if args.dry_run else "install"
     for item in items:
         if item.destination.exists() and not item.overwrite:

@@ -109,3 +109,14 @@ def test_installed_unit_passes_systemd_analyze(tmp_path):
     problems = [line for line in (result.stdout + result.stderr).splitlines()
                 if "telehaptic.service" in line]
     assert not problems, problems
+
+
+def test_missing_groups_are_left_out_of_the_unit():
+    (unit,) = [i for i in install_service.plan_install(
+        Path("/stage"), command="/bin/th", groups={"dialout", "video", "users"})
+        if i.destination.name == "telehaptic.service"]
+    assert unit_directives(unit.content.decode())["SupplementaryGroups"] == ["dialout video"]
+    (kept,) = [i for i in install_service.plan_install(Path("/stage"), command="/bin/th")
+               if i.destination.name == "telehaptic.service"]
+    groups = unit_directives(kept.content.decode())["SupplementaryGroups"][0].split()
+    assert groups == ["dialout", "plugdev", "video", "input"]
