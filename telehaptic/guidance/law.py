@@ -10,10 +10,11 @@ the dead band (seed figure 6).
 
 Reading of the seed's equations (section III):
 - (1)-(2) centering: the wall is centred where the stick would put the object in the image centre,
-  offset = x_joy + T_Cam^Joy(P_center - P_obj). Printed, (1)-(2) give the force at the stick as
-  k_pc * T(x_o - x_c) on the positive side and k_nc * T(x_c - x_o) on the negative side: the wall's
-  force magnitude k * |offset - x_joy| (we add the stick position explicitly because the stick
-  commands the arm's position). The direction is figure 6's: always towards the offset.
+  offset = current + T_Cam^Joy(P_center - P_obj), `current` being the manipulator's present
+  position in stick units (the stick commands the arm's position, so the seed's offset is
+  relative to it). Printed, (1)-(2) give the force at the stick as k_pc * T(x_o - x_c) on the
+  positive side and k_nc * T(x_c - x_o) on the negative side: the wall's force magnitude
+  k * |offset - current|. The direction is figure 6's: always towards the offset.
 - (3)-(5) approaching, on the forward/backward axis only: far -> offset = current + alpha *
   forward_step, k ahead low, k behind high (attraction); grasp zone -> offset = current position,
   both high (hold); too close -> offset = current - beta * backward_step, k ahead high, k behind
@@ -21,8 +22,8 @@ Reading of the seed's equations (section III):
 - (6)-(7) divided force guidance: the same walls centred on a waypoint a fraction sigma of the way
   from the current position to the goal, waypoint = current + sigma * (goal - current). The printed
   form (1 - sigma) x_o - sigma x_c is read as x_o - ((1 - sigma) x_o + sigma x_c), that is
-  sigma (x_o - x_c):
-  the error to the waypoint that lies between the object's image position and the centre.
+  sigma (x_o - x_c): the error to the waypoint between the object's image position and the
+  centre.
 - Every force saturates at +-10000.
 """
 
@@ -181,7 +182,8 @@ class CameraToJoystick:
         m = np.asarray(self.matrix, dtype=float)
         with np.errstate(over="ignore", invalid="ignore"):  # huge errors clip to the walls' range
             out = m @ np.asarray(delta_px, dtype=float)
-        if self.reference_depth_m is not None and depth_m is not None:
+        # An unknown or meaningless depth falls back to the reference depth.
+        if self.reference_depth_m is not None and depth_m is not None and 0 < depth_m < math.inf:
             out *= depth_m / self.reference_depth_m
         return out
 

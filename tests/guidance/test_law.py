@@ -306,3 +306,10 @@ def test_gains_are_validated():
         WallGains(k_high=1000, k_low=2000)
     with pytest.raises(ValueError, match="saturation"):
         WallGains(saturation=20000)
+
+
+def test_unknown_depth_falls_back_to_the_reference_depth():
+    t = CameraToJoystick(matrix=((-20.0, 0.0), (0.0, 20.0)), reference_depth_m=0.5)
+    assert t.apply((1.0, 0.0), 0.25).tolist() == [-10.0, 0.0]
+    for depth in (None, 0.0, float("inf"), float("nan")):
+        assert t.apply((1.0, 0.0), depth).tolist() == [-20.0, 0.0]
