@@ -12,8 +12,9 @@ A `Service` owns a set of sessions. A session is anything with this small protoc
   `stop()` the session and start it again after an exponential backoff, unless the fault says it
   cannot come back;
 - sends WATCHDOG=1 at half of $WATCHDOG_USEC only while every running session is healthy and every
-  faulted one was brought to its safe state, so a hung loop or a session that could not be made
-  safe gets the whole daemon killed and restarted by systemd;
+  faulted one was brought to its safe state, so a hung loop gets the whole daemon killed and
+  restarted by systemd; a session that could not be made safe or stopped ("stuck") makes the
+  service stop every other session in order and exit 1 (systemd restarts it);
 - sends STATUS= lines when the summary changes, STOPPING=1 on shutdown;
 - on SIGINT/SIGTERM (or `request_stop()`): `safe_state()` of every session first, then STOPPING=1,
   then an orderly `stop()` of each;
@@ -444,6 +445,14 @@ class Service:
                     if now >= entry[2]:
                         entry[2] = now + entry[0]
                         self._safely(entry[1], self.snapshot())
+                stuck = [slot.name for slot in self._slots if slot.state == SlotState.STUCK]
+                if stuck:
+                    # Not recoverable in this process: make everything else safe, stop in order
+                    # and exit 1, so that systemd restarts us cleanly (better than the watchdog
+                    # killing us with the other sessions' devices as they are).
+                    self.request_stop(f"session {', '.join(stuck)} could not be made safe "
+                                      "or stopped")
+                    break
                 if all(slot.state in _TERMINAL for slot in self._slots):
                     self.request_stop("all sessions finished")
                     break

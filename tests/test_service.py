@@ -306,6 +306,23 @@ def test_a_session_that_cannot_be_made_safe_stops_the_watchdog(notify_socket):
 # ---- the supervisor ----------------------------------------------------------------------------
 
 
+def test_a_stuck_session_stops_the_others_in_order_and_exits_1():
+    calls = CallLog()
+    stuck, other = FakeSession("stuck", calls), FakeSession("other", calls)
+    stuck.safe_state_error = OSError("hand does not answer the stop command")
+    log, stream = quiet_log()
+    service = Service([stuck, other], fast_settings(), log, Notifier(environ={}))
+    thread, result = run_in_thread(service)
+    wait_for(lambda: stuck.running and other.running, what="both running")
+    stuck.fault = {"kind": "device_lost", "detail": "hand gone"}
+    thread.join(WAIT_S)
+    assert result["code"] == 1
+    assert "could not be made safe" in events(stream, "service_stopping")[0]["reason"]
+    assert calls.of("other") == ["start", "safe_state", "stop"]
+    assert slot_state(service, "stuck") == "stuck"
+    assert slot_state(service, "other") == "stopped"
+
+
 def test_fault_gets_safe_state_then_stop_then_restart():
     session = FakeSession()
     log, stream = quiet_log()
