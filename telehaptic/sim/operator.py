@@ -48,8 +48,19 @@ class SimulatedOperator:
 
     def step(self, walls: tuple[AxisWall, AxisWall], dt_s: float) -> np.ndarray:
         """Advance the stick by dt under the given walls; returns the new position."""
+        force = (
+            wall_force(walls[0], self.position_di[0]),
+            wall_force(walls[1], self.position_di[1]),
+        )
+        return self.step_force(force, dt_s)
+
+    def step_force(self, force_di: tuple[float, float], dt_s: float) -> np.ndarray:
+        """Advance the stick by dt under a force the device renders (DirectInput units,
+        positive = towards +axis), e.g. the SideWinder emulator's output scaled to full force."""
         cfg = self.config
-        wall = np.array([wall_force(walls[a], self.position_di[a]) for a in range(2)])
+        wall = np.asarray(force_di, dtype=float)
+        if wall.shape != (2,) or not np.all(np.isfinite(wall)):
+            raise ValueError(f"stick force must be two finite numbers, got {force_di!r}")
         self._felt.append((self.time_s, wall))
         cutoff = self.time_s - cfg.reaction_delay_s + 1e-12
         while len(self._felt) >= 2 and self._felt[1][0] <= cutoff:

@@ -101,3 +101,38 @@ def test_rig_stick_equivalent_reports_where_the_arm_is_not_where_it_goes():
     rig = KinematicGripperCamera(RigConfig(max_speed_m_s=0.05), (0.0, 0.0, 0.3))
     rig.step(0.1, (6000.0, 0.0))  # target 9 cm, moved 0.5 cm
     assert rig.stick_equivalent_di()[0] == pytest.approx(0.005 / 1.5e-5)
+
+
+def test_operator_driven_by_a_rendered_force_matches_the_wall_path():
+    # The same wall, once as walls and once as the force a device would render from it.
+    by_walls = SimulatedOperator(OperatorConfig(tremor_di=0.0))
+    by_force = SimulatedOperator(OperatorConfig(tremor_di=0.0))
+    walls = (wall(3000), wall(-2000))
+    from telehaptic.guidance.law import wall_force
+
+    for _ in range(200):
+        by_walls.step(walls, 0.005)
+        force = tuple(wall_force(walls[a], by_force.position_di[a]) for a in range(2))
+        by_force.step_force(force, 0.005)
+    assert by_force.position_di == pytest.approx(by_walls.position_di)
+    with pytest.raises(ValueError, match="finite"):
+        by_force.step_force((float("nan"), 0.0), 0.005)
+
+
+def test_synthetic_camera_fed_by_the_scene_from_a_moving_pose():
+    from telehaptic.drivers.camera import PinholeIntrinsics, SyntheticCamera
+
+    from telehaptic.sim.scene import Box, Scene
+
+    scene = Scene(PinholeIntrinsics.seed(), Box((0.0, 0.0), (0.025, 0.025, 0.025), (30, 40, 200)))
+    rig = KinematicGripperCamera(RigConfig(), (0.03, 0.0, 0.3))
+    camera = SyntheticCamera(lambda: scene.render(rig.pose()))
+    first = camera.read()
+    for _ in range(10):
+        rig.step(0.05, (-2000.0, 0.0))  # 3 cm to the left: over the object
+    second = camera.read()
+    assert second.sequence == 1 and second.timestamp_s == pytest.approx(1 / 30)
+    centre = second.image[120, 160].astype(int)
+    assert centre[2] > 2 * centre[1]  # the red object is now in the image centre
+    before = first.image[120, 160].astype(int)
+    assert before[2] < 2 * before[1]  # table there before the move
