@@ -274,13 +274,21 @@ py::dict raw_socket_floor(double duration_s, double rate_hz, std::size_t payload
       std::memcpy(out.data(), &sent_ns, sizeof sent_ns);
       ::sendto(master_fd, out.data(), out.size(), 0,
                reinterpret_cast<const sockaddr*>(&slave_address), sizeof slave_address);
-      const int left_ms = static_cast<int>((deadline + period_ns - link_clock_ns()) / 1000000);
-      pollfd entry{master_fd, POLLIN, 0};
-      if (::poll(&entry, 1, left_ms < 1 ? 1 : left_ms) > 0 &&
-          ::recv(master_fd, in.data(), in.size(), MSG_DONTWAIT) > 0) {
-        std::int64_t echoed = 0;
-        std::memcpy(&echoed, in.data(), sizeof echoed);
-        rtt.record(link_clock_ns() - echoed);
+      // Wait within the tick for this tick's echo; older echoes that were late are recorded
+      // too (with their true RTT) so that a late reply never shifts the pairing.
+      bool answered = false;
+      while (!answered) {
+        const std::int64_t left_ns = deadline + period_ns - link_clock_ns();
+        if (left_ns <= 0) break;
+        pollfd entry{master_fd, POLLIN, 0};
+        const int wait_ms = static_cast<int>((left_ns + 999999) / 1000000);
+        if (::poll(&entry, 1, wait_ms) <= 0) break;
+        while (::recv(master_fd, in.data(), in.size(), MSG_DONTWAIT) > 0) {
+          std::int64_t echoed = 0;
+          std::memcpy(&echoed, in.data(), sizeof echoed);
+          rtt.record(link_clock_ns() - echoed);
+          answered = answered || echoed == sent_ns;
+        }
       }
     }
     stop.store(true);

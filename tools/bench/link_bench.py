@@ -1,0 +1,90 @@
+"""Latency of the master/slave UDP link on loopback at 1 kHz, beside the raw-socket floor.
+
+    python tools/bench/link_bench.py [--duration S] [--rate HZ] [--json]
+
+Every run is two C++ threads in this process (no Python, no GIL in the timed path), both
+endpoints on 127.0.0.1 (one CLOCK_MONOTONIC, so one-way latency is meaningful):
+- floor:    plain sockets, 120-byte datagrams: master sends at each 1 ms deadline, an echo
+            thread returns each datagram on arrival, the master waits for it within the tick;
+            the RTT is what the kernel and the thread wake-ups cost;
+- wire:     the same ping-pong with two LinkEndpoints (codec, sequence window, histograms);
+- wire+mac: the same with HMAC-SHA256 on both sides;
+- tick:     both sides poll only at their own 1 kHz ticks, half a period apart, as the real
+            loops do: adds the time a packet waits in the socket for the receiver's next tick.
+One-way is master->slave (measured at the slave) and slave->master (at the master); RTT is
+measured at the master from the echoed timestamp minus the slave's hold time. "tick work" is
+the master's poll + send per tick. Then the per-packet codec cost in ns.
+The machine is shared: compare against the floor measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from telehaptic import _core
+
+
+def us(seconds: float) -> str:
+    return f"{seconds * 1e6:8.1f}"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=5.0, help="seconds per run (default 5)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="packet rate, Hz")
+    parser.add_argument("--codec-iterations", type=int, default=200_000)
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead")
+    args = parser.parse_args()
+    if args.duration <= 0 or args.rate <= 0:
+        parser.error("--duration and --rate must be > 0")
+
+    floor = _core._link_raw_socket_floor(args.duration, args.rate)
+    runs = {
+        "wire": _core._link_loopback_benchmark(args.duration, args.rate, "wire"),
+        "wire+mac": _core._link_loopback_benchmark(args.duration, args.rate, "wire", b"bench key"),
+        "tick": _core._link_loopback_benchmark(args.duration, args.rate, "tick"),
+    }
+    codec = _core._link_codec_benchmark(args.codec_iterations)
+
+    if args.json:
+        print(json.dumps({"duration_s": args.duration, "rate_hz": args.rate, "floor": floor,
+                          "runs": runs, "codec": codec}))
+        return 0
+
+    floor_rtt = floor["rtt"]
+    print(f"Link latency on loopback, {args.rate:.0f} Hz for {args.duration:g} s per run "
+          f"({int(args.duration * args.rate)} packets each way)")
+    print(f"{'run':10} {'figure':22} {'p50 us':>8} {'p99 us':>8} {'max us':>8} {'count':>7}"
+          f" {'p50/floor':>9} {'p99/floor':>9}")
+    print(f"{'floor':10} {'rtt (raw sockets)':22} {us(floor_rtt['p50_s'])} {us(floor_rtt['p99_s'])}"
+          f" {us(floor_rtt['max_s'])} {floor_rtt['count']:7d}")
+    for name, run in runs.items():
+        master, slave = run["master"], run["slave"]
+        rows = [
+            ("rtt", master["rtt"], True),
+            ("one-way master->slave", slave["one_way"], False),
+            ("one-way slave->master", master["one_way"], False),
+            ("master tick work", run["master_tick_work"], False),
+        ]
+        for label, s, versus_floor in rows:
+            ratio = ""
+            if versus_floor and floor_rtt["p50_s"] > 0:
+                ratio = (f" {s['p50_s'] / floor_rtt['p50_s']:9.2f}"
+                         f" {s['p99_s'] / floor_rtt['p99_s']:9.2f}")
+            print(f"{name:10} {label:22} {us(s['p50_s'])} {us(s['p99_s'])} {us(s['max_s'])}"
+                  f" {s['count']:7d}{ratio}")
+        print(f"{'':10} sent {master['sent']} / accepted by slave {slave['accepted']}, "
+              f"lost {slave['lost']}+{master['lost']}, dropped {slave['dropped']}+"
+              f"{master['dropped']}, superseded at master {master['superseded']}")
+    print("codec (ns per packet):")
+    for kind in ("master_command", "slave_feedback"):
+        for suffix in ("", "_mac"):
+            print(f"  {kind + suffix:22} encode {codec[f'encode_{kind}{suffix}_ns']:8.1f}"
+                  f"   decode {codec[f'decode_{kind}{suffix}_ns']:8.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
