@@ -4,8 +4,8 @@
 
 Frames are pre-rendered from the simulated scene (target, two clutter boxes, lighting noise)
 along a centering-then-approaching camera path, at 320x240 (the seed camera) and 640x480.
-Measured per frame, mean over the frames, median over repeats, OpenCV limited to `--threads`
-threads (default 1: the budget is for one core):
+Measured per frame, mean over the frames, median (and best) over repeats, OpenCV limited to
+`--threads` threads (default 1: the budget is for one core):
 
   floor      cv2.cvtColor BGR -> HSV of the frame: the least colour work a tracker can do
   colour     ObjectTracker.update with the calibrated colour model
@@ -60,17 +60,18 @@ def frames_for(intrinsics: PinholeIntrinsics, count: int) -> list[np.ndarray]:
 
 def per_frame_ms(
     work: Callable[[np.ndarray], object], frames: list[np.ndarray], repeats: int
-) -> float:
+) -> tuple[float, float]:
+    """(median, best) over the repeats of the mean time per frame, ms."""
     runs = []
     for _ in range(repeats):
         start = time.perf_counter()
         for frame in frames:
             work(frame)
         runs.append((time.perf_counter() - start) * 1000.0 / len(frames))
-    return statistics.median(runs)
+    return statistics.median(runs), min(runs)
 
 
-def bench_resolution(width: int, height: int, frames_n: int, repeats: int) -> dict[str, float]:
+def bench_resolution(width: int, height: int, frames_n: int, repeats: int) -> dict[str, object]:
     k = PinholeIntrinsics.seed().scaled(width, height)
     frames = frames_for(k, frames_n)
     transform = CameraToJoystick.from_arm_geometry(k.focal_px, (1.5e-5, 1.5e-5))
@@ -119,13 +120,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     for width, height in ((320, 240), (640, 480)):
         r = bench_resolution(width, height, args.frames, args.repeats)
-        floor = r["floor"]
+        floor, floor_best = r["floor"]
         print(f"{width}x{height} (target found in {100 * r['found_fraction']:.0f} % of frames):")
+        print("  stage      median ms  % of frame  x floor   best ms  x floor(best)")
         for name in ("floor", "colour", "salient", "pipeline", "law"):
-            ms = r[name]
+            ms, best = r[name]
             print(
-                f"  {name:9s} {ms:8.3f} ms  {100 * ms / FRAME_PERIOD_MS:5.1f} % of frame"
-                f"  {ms / floor:6.1f} x floor"
+                f"  {name:9s} {ms:9.3f}  {100 * ms / FRAME_PERIOD_MS:9.1f}  {ms / floor:7.1f}"
+                f"  {best:8.3f}  {best / floor_best:8.1f}"
             )
     return 0
 
