@@ -45,6 +45,27 @@ class TrialResult:
     min_distance_m: float
     samples: list[TrialSample] = field(default_factory=list)
 
+    def summary(self) -> dict[str, dict[str, object]]:
+        """The shape `telehaptic run --sim --session guidance --json` reports (NaN -> None)."""
+
+        def number(value: float) -> float | None:
+            return None if math.isnan(value) else float(value)
+
+        return {
+            "centering": {
+                "completed": self.centering_completed,
+                "time_s": number(self.centering_time_s),
+                "final_error_px": number(self.final_error_px),
+                "error_at_completion_px": number(self.centering_error_px),
+            },
+            "approaching": {
+                "completed": self.approach_completed,
+                "touched": self.touched,
+                "final_distance_m": number(self.final_distance_m),
+                "min_distance_m": number(self.min_distance_m),
+            },
+        }
+
 
 def run_guided_trial(
     scene: Scene,

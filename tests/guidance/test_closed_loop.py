@@ -87,6 +87,10 @@ def test_centering_then_approaching_ends_in_the_grasp_zone_without_touching(star
     assert not result.touched
     states = [s.state for s in result.samples]
     assert states.index("centering") < states.index("approaching") < states.index("hold")
+    summary = result.summary()
+    assert summary["centering"]["completed"] and summary["approaching"]["completed"]
+    assert summary["approaching"]["touched"] is False
+    assert summary["approaching"]["final_distance_m"] == result.final_distance_m
     # The lateral error stayed below the exit threshold through the approach.
     approaching = [s for s in result.samples if s.state in ("approaching", "hold")]
     assert max(s.true_error_px for s in approaching) < config.centred_exit_px
@@ -108,6 +112,9 @@ def test_divided_force_keeps_a_lagging_arm_stable_where_plain_walls_oscillate():
 
 def test_no_target_in_view_means_no_force_and_no_motion():
     result, _ = trial((0.4, 0.0, 0.30), duration_s=1.0)
+    centering = result.summary()["centering"]
+    assert centering["completed"] is False and centering["time_s"] is None
+    assert centering["final_error_px"] > 200  # the object projects far outside the image
     assert all(s.state == "idle" for s in result.samples)
     assert all(s.x_wall.is_zero and s.y_wall.is_zero for s in result.samples)
     last = result.samples[-1].stick_di
