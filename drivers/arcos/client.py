@@ -180,6 +180,11 @@ class ArcosClient:
         return self._state
 
     @property
+    def last_state(self) -> RobotState:
+        """The latest state without the fault check (for displays and post-mortems)."""
+        return self._state
+
+    @property
     def fault(self) -> ArcosLinkError | None:
         return self._fault
 

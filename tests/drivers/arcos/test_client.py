@@ -211,6 +211,7 @@ def test_lost_link_is_raised_to_the_owner_and_robot_told_to_stop(emulator):
             robot.set_velocity(0.1, 0.0)
         with pytest.raises(arcos.ArcosLinkLostError):
             _ = robot.state
+        assert robot.last_state.sip_count >= 1  # still readable for a post-mortem
         # The robot still hears us: the client sent STOP on the fault.
         assert wait_until(lambda: not emulator.is_moving())
         assert emulator.commands_received()[-1].code == codec.Command.STOP
