@@ -42,6 +42,8 @@ def test_connect_drive_and_close_leaves_the_robot_stopped(emulator, transport):
         if transport == "pty":
             assert robot.identity.baudrate == 9600
         assert robot.config is not None and robot.config.subtype == "p3at-sh"
+        assert robot.config.sip_cycle_ms == 100 and robot.config.watchdog_ms == 1000
+        assert robot.config.trans_accel_mm_s2 == 1500 and robot.config.name == "Emulated"
         assert wait_until(lambda: robot.state.motors_enabled)  # ENABLE 1 went out in connect()
         assert robot.state.battery_v == pytest.approx(13.0, abs=0.1)
         robot.set_velocity(0.3, 0.2)
@@ -227,7 +229,7 @@ def test_unplugging_the_pty_mid_run_is_detected_and_reported(emulator):
         emulator.unplug()
         assert got_fault.wait(5.0)
         assert isinstance(robot.fault, arcos.ArcosLinkLostError)
-        assert "went away" in str(robot.fault) or "no SIP" in str(robot.fault)
+        assert "port went away (unplugged?)" in str(robot.fault)  # seen at once, not by timeout
         with pytest.raises(arcos.ArcosLinkLostError):
             robot.stop()
         # With the cable out, the robot's own watchdog is what stops it.
