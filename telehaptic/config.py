@@ -193,8 +193,13 @@ class ServiceSettings:
     restart_max_attempts: int = setting(
         0, "consecutive failed restarts before a session is given up; 0: never give up", low=0,
     )
+    start_timeout_s: float = setting(
+        30.0, "longest wait for a session's start() (device open, firmware load)", unit="s",
+        low=0.0, low_open=True,
+    )
     stop_timeout_s: float = setting(
-        5.0, "longest wait for a session's start() or stop()", unit="s", low=0.0, low_open=True,
+        5.0, "longest wait for a session's stop() or safe_state()", unit="s", low=0.0,
+        low_open=True,
     )
 
     def _problems(self, path: str) -> list[Problem]:

@@ -102,7 +102,7 @@ class FaultKind(str, enum.Enum):
     OVERRUN_STORM = "overrun_storm"
     UNHEALTHY = "unhealthy"  # healthy() false for longer than unhealthy_fault_s
     START_FAILED = "start_failed"
-    TIMEOUT = "timeout"  # start() did not return within stop_timeout_s
+    TIMEOUT = "timeout"  # start() did not return within start_timeout_s
 
 
 @dataclass(frozen=True)
@@ -533,7 +533,7 @@ class Service:
                     slot.worker_error = exc
 
         slot.worker = threading.Thread(target=target, name=f"start-{slot.name}", daemon=True)
-        slot.worker_deadline = now + self.settings.stop_timeout_s
+        slot.worker_deadline = now + self.settings.start_timeout_s
         if slot.started_once:
             slot.restarts += 1
         self._set_state(slot, SlotState.STARTING, attempt=slot.attempts + 1)
@@ -544,7 +544,7 @@ class Service:
         if worker is not None and worker.is_alive():
             if now >= slot.worker_deadline:
                 self._fault(slot, Fault(FaultKind.TIMEOUT, f"start() did not return within "
-                                        f"{self.settings.stop_timeout_s:g} s"), now)
+                                        f"{self.settings.start_timeout_s:g} s"), now)
             return
         if slot.worker_error is not None:
             self._fault(slot, _fault_from_exception(slot.worker_error, FaultKind.START_FAILED),
@@ -636,9 +636,10 @@ class Service:
         aborted); if it then returned after all, whatever it opened is stopped again. A start()
         that outlives stop() is fatal too: it could bring a device up unsupervised.
         """
-        ok = self._call_stop(slot)
         worker = slot.worker
-        if worker is not None and worker.is_alive():
+        starting = worker is not None and worker.is_alive()
+        ok = self._call_stop(slot)
+        if worker is not None and starting:
             worker.join(self.settings.stop_timeout_s)
             if worker.is_alive():
                 self.log.error("start_hung", session=slot.name,

@@ -423,7 +423,7 @@ def test_start_that_hangs_times_out_into_a_fault():
     session = FakeSession()
     session.start_hang.set()
     log, stream = quiet_log()
-    service = Service([session], fast_settings(stop_timeout_s=0.05), log, Notifier(environ={}))
+    service = Service([session], fast_settings(start_timeout_s=0.05), log, Notifier(environ={}))
     thread, _ = run_in_thread(service)
     wait_for(lambda: events(stream, "session_fault"), what="the timeout fault")
     session.start_hang.clear()
@@ -442,7 +442,10 @@ def test_start_that_outlives_stop_leaves_the_session_stuck(notify_socket):
     session.stop_releases_start = False
     notifier = Notifier(environ={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "20000"})
     log, stream = quiet_log()
-    service = Service([session], fast_settings(stop_timeout_s=0.05), log, notifier)
+    # stop_timeout_s: ample for safe_state() and stop(), which return at once; then the wait
+    # for the start() that never returns runs out.
+    service = Service([session], fast_settings(start_timeout_s=0.05, stop_timeout_s=1.0), log,
+                      notifier)
     try:
         code = service.run()  # ends: its only session is stuck
         assert code == 1
@@ -457,7 +460,7 @@ def test_start_that_returns_after_stop_is_stopped_again():
     session = FakeSession()
     session.start_hang.set()
     log, stream = quiet_log()
-    service = Service([session], fast_settings(stop_timeout_s=0.05), log, Notifier(environ={}))
+    service = Service([session], fast_settings(start_timeout_s=0.05), log, Notifier(environ={}))
     thread, _ = run_in_thread(service)
     wait_for(lambda: events(stream, "session_fault"), what="the timeout fault")
     session.start_hang.clear()
