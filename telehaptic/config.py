@@ -151,6 +151,30 @@ def _address_check(value: str) -> str | None:
     return None
 
 
+def _is_loopback(address: str) -> bool:
+    host, _ = parse_address(address)
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: it may well be another machine
+
+
+def _link_key_problems(section: Any, path: str) -> list[Problem]:
+    """An unauthenticated master/slave link must not leave this machine: anyone on the network
+    could otherwise move the hand or push the Falcon."""
+    if section.hmac_key_file:
+        return []
+    for name in ("local_address", "peer_address"):
+        address = getattr(section, name)
+        if not _is_loopback(address):
+            return [Problem(f"{path}.hmac_key_file", "",
+                            f"a key file: {name} {address} is not loopback, and an "
+                            "unauthenticated link may only use loopback addresses")]
+    return []
+
+
 def _url_check(value: str) -> str | None:
     if not value.strip():
         return "a non-empty device URL or path"
@@ -281,7 +305,7 @@ class GraspMasterSettings:
     peer_address: str = setting("127.0.0.1:47002", "UDP address of the slave",
                                 check=_address_check)
     hmac_key_file: str = setting("", "file holding the link's shared HMAC key; empty: "
-                                 "unauthenticated (loopback only)")
+                                 "unauthenticated, allowed only on loopback addresses")
     link_timeout_s: float = setting(0.1, "no packet from the peer this long: link lost, safe "
                                     "state", unit="s", low=0.002, high=5.0)
     mapping: str = setting("object", "motion mapping gain k_p: from the estimated stiffness "
@@ -301,11 +325,12 @@ class GraspMasterSettings:
                                                       "minus"))
 
     def _problems(self, path: str) -> list[Problem]:
+        out = _link_key_problems(self, path)
         low, high = self.k_p_range
         if low > high:
-            return [Problem(f"{path}.k_p_range", list(self.k_p_range),
-                            "[min, max] with min <= max")]
-        return []
+            out.append(Problem(f"{path}.k_p_range", list(self.k_p_range),
+                               "[min, max] with min <= max"))
+        return out
 
 
 @dataclass(frozen=True)
@@ -343,7 +368,7 @@ class GraspSlaveSettings:
     peer_address: str = setting("127.0.0.1:47001", "UDP address of the master",
                                 check=_address_check)
     hmac_key_file: str = setting("", "file holding the link's shared HMAC key; empty: "
-                                 "unauthenticated (loopback only)")
+                                 "unauthenticated, allowed only on loopback addresses")
     strain_zero_counts: tuple[float, ...] = setting(
         (), "unloaded strain reading S0 of fingers 1, 2, 3 (seed eq. 6); []: the model's "
         "nominal value", unit="counts", length=(0, 3), low=0.0,
@@ -357,6 +382,9 @@ class GraspSlaveSettings:
     pre_estimation: PreEstimationSettings = section(  # noqa: RUF009 (a default_factory)
         PreEstimationSettings, "pre-contact stiffness estimation (seed 001, sec. 2)",
     )
+
+    def _problems(self, path: str) -> list[Problem]:
+        return _link_key_problems(self, path)
 
 
 @dataclass(frozen=True)

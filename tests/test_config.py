@@ -100,6 +100,14 @@ def test_a_file_changes_only_what_it_names(tmp_path):
     assert s.grasp.master == Settings().grasp.master
 
 
+def test_a_keyed_link_may_leave_the_machine():
+    s = settings_from_mapping({"grasp": {"slave": {
+        "local_address": "0.0.0.0:47002", "peer_address": "robot-master:47001",
+        "hmac_key_file": "/etc/telehaptic/link.key"}}})
+    assert s.grasp.slave.peer_address == "robot-master:47001"
+    assert settings_from_mapping({"grasp": {"master": {"peer_address": "[::1]:9"}}})
+
+
 def test_settings_are_frozen():
     s = Settings()
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -143,6 +151,10 @@ def test_settings_to_dict_round_trips():
     ("[service]\nrestart_backoff_initial_s = 5\nrestart_backoff_max_s = 1",
      "service.restart_backoff_max_s", "1.0", "at least restart_backoff_initial_s (5.0)"),
     ("guidance = 3", "guidance", "3", "a table [guidance]"),
+    ('[grasp.master]\npeer_address = "192.168.1.20:47002"', "grasp.master.hmac_key_file", '""',
+     "a key file: peer_address 192.168.1.20:47002 is not loopback"),
+    ('[grasp.slave]\nlocal_address = "0.0.0.0:47002"', "grasp.slave.hmac_key_file", '""',
+     "a key file: local_address 0.0.0.0:47002 is not loopback"),
 ])
 def test_errors_name_key_value_and_expectation(text, key, value, expected):
     problems = problems_of(text)
