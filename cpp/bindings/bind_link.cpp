@@ -302,6 +302,48 @@ py::dict raw_socket_floor(double duration_s, double rate_hz, std::size_t payload
   return result;
 }
 
+// A C++ master on its own 1 kHz thread (poll, then send, every tick: the real loop's shape),
+// for benchmarking a slave written in Python against it.
+class BenchMaster {
+ public:
+  BenchMaster(double rate_hz, const std::optional<py::bytes>& key)
+      : period_ns_(static_cast<std::int64_t>(1e9 / rate_hz)),
+        endpoint_(bench_config(LinkRole::kMaster,
+                               key ? to_vector(*key) : std::vector<std::uint8_t>{})) {
+    if (!(rate_hz > 0)) throw std::invalid_argument("rate_hz must be > 0");
+  }
+  ~BenchMaster() { stop(); }
+  std::uint16_t local_port() const { return endpoint_.local_port(); }
+  void start(std::uint16_t slave_port) {
+    if (thread_.joinable()) throw std::logic_error("already started");
+    endpoint_.set_peer("127.0.0.1", slave_port);
+    stop_.store(false);
+    thread_ = std::thread([this] {
+      MasterCommand command{};
+      std::int64_t deadline = link_clock_ns() + period_ns_;
+      std::int64_t k = 0;
+      while (!stop_.load(std::memory_order_relaxed)) {
+        sleep_until_ns(deadline);
+        deadline += period_ns_;
+        endpoint_.poll();
+        command.target_rad[0] = static_cast<double>(k++) * 1e-4;
+        endpoint_.send_command(command);
+      }
+    });
+  }
+  void stop() {
+    stop_.store(true);
+    if (thread_.joinable()) thread_.join();
+  }
+  LinkStats stats() const { return endpoint_.stats(); }
+
+ private:
+  const std::int64_t period_ns_;
+  LinkEndpoint endpoint_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
+
 py::dict codec_benchmark(std::int64_t iterations) {
   if (iterations < 1) throw std::invalid_argument("iterations must be >= 1");
   const std::vector<std::uint8_t> secret = {'b', 'e', 'n', 'c', 'h'};
@@ -565,6 +607,13 @@ void bind_link(py::module_& m) {
         py::arg("rate_hz") = 1000.0, py::arg("mode") = "wire", py::arg("key") = py::none());
   m.def("_link_raw_socket_floor", &raw_socket_floor, py::arg("duration_s"),
         py::arg("rate_hz") = 1000.0, py::arg("payload_bytes") = 120);
+  py::class_<BenchMaster>(m, "_LinkBenchMaster")
+      .def(py::init<double, const std::optional<py::bytes>&>(), py::arg("rate_hz") = 1000.0,
+           py::arg("key") = py::none())
+      .def_property_readonly("local_port", &BenchMaster::local_port)
+      .def("start", &BenchMaster::start, py::arg("slave_port"))
+      .def("stop", &BenchMaster::stop, py::call_guard<py::gil_scoped_release>())
+      .def("stats", [](const BenchMaster& self) { return stats_dict(self.stats()); });
   m.def("_link_codec_benchmark", &codec_benchmark, py::arg("iterations") = 200000);
 }
 

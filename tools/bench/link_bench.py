@@ -10,7 +10,10 @@ endpoints on 127.0.0.1 (one CLOCK_MONOTONIC, so one-way latency is meaningful):
 - wire:     the same ping-pong with two LinkEndpoints (codec, sequence window, histograms);
 - wire+mac: the same with HMAC-SHA256 on both sides;
 - tick:     both sides poll only at their own 1 kHz ticks, half a period apart, as the real
-            loops do: adds the time a packet waits in the socket for the receiver's next tick.
+            loops do: adds the time a packet waits in the socket for the receiver's next tick;
+- py-slave: the C++ master ticking at 1 kHz (poll, send) and the slave in Python in this
+            thread (wait_readable, poll, send_feedback, GIL released around the socket calls),
+            answering each command on arrival: the shape of the real system.
 One-way is master->slave (measured at the slave) and slave->master (at the master); RTT is
 measured at the master from the echoed timestamp minus the slave's hold time. "tick work" is
 the master's poll + send per tick. Then the per-packet codec cost in ns.
@@ -22,12 +25,38 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 
-from telehaptic import _core
+from telehaptic import _core, core
 
 
 def us(seconds: float) -> str:
     return f"{seconds * 1e6:8.1f}"
+
+
+def python_slave_run(duration_s: float, rate_hz: float) -> dict:
+    master = _core._LinkBenchMaster(rate_hz)
+    slave = core.LinkEndpoint("slave", "127.0.0.1", peer_host="127.0.0.1",
+                              peer_port=master.local_port)
+    reply = core.SlaveFeedback()
+    work = []
+    master.start(slave.local_port)
+    try:
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            if slave.wait_readable(0.01):
+                started = time.perf_counter()
+                if slave.poll():
+                    reply.position_rad = slave.latest().command.target_rad
+                    slave.send_feedback(reply)
+                work.append(time.perf_counter() - started)
+    finally:
+        master.stop()
+    work.sort()
+    summary = {"count": len(work), "p50_s": work[len(work) // 2] if work else 0.0,
+               "p99_s": work[int(len(work) * 0.99)] if work else 0.0,
+               "max_s": work[-1] if work else 0.0}
+    return {"master": master.stats(), "slave": slave.stats(), "slave_work": summary}
 
 
 def main() -> int:
@@ -45,6 +74,7 @@ def main() -> int:
         "wire": _core._link_loopback_benchmark(args.duration, args.rate, "wire"),
         "wire+mac": _core._link_loopback_benchmark(args.duration, args.rate, "wire", b"bench key"),
         "tick": _core._link_loopback_benchmark(args.duration, args.rate, "tick"),
+        "py-slave": python_slave_run(args.duration, args.rate),
     }
     codec = _core._link_codec_benchmark(args.codec_iterations)
 
@@ -66,8 +96,11 @@ def main() -> int:
             ("rtt", master["rtt"], True),
             ("one-way master->slave", slave["one_way"], False),
             ("one-way slave->master", master["one_way"], False),
-            ("master tick work", run["master_tick_work"], False),
         ]
+        if "master_tick_work" in run:
+            rows.append(("master tick work", run["master_tick_work"], False))
+        else:
+            rows.append(("python slave work", run["slave_work"], False))
         for label, s, versus_floor in rows:
             ratio = ""
             if versus_floor and floor_rtt["p50_s"] > 0:
@@ -75,7 +108,8 @@ def main() -> int:
                          f" {s['p99_s'] / floor_rtt['p99_s']:9.2f}")
             print(f"{name:10} {label:22} {us(s['p50_s'])} {us(s['p99_s'])} {us(s['max_s'])}"
                   f" {s['count']:7d}{ratio}")
-        print(f"{'':10} sent {master['sent']} / accepted by slave {slave['accepted']}, "
+        print(f"{'':10} sent {master['sent']} (failed {master['send_failures']}) / accepted by "
+              f"slave {slave['accepted']}, "
               f"lost {slave['lost']}+{master['lost']}, dropped {slave['dropped']}+"
               f"{master['dropped']}, superseded at master {master['superseded']}")
     print("codec (ns per packet):")
