@@ -21,6 +21,7 @@ import functools
 import ipaddress
 import json
 import sys
+import textwrap
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -628,14 +629,18 @@ def _field_comment(f: dataclasses.Field) -> str:
     return " ".join(parts)
 
 
+def _comment(text: str) -> list[str]:
+    return [f"# {line}" for line in textwrap.wrap(text, 96, break_on_hyphens=False)]
+
+
 def _example_lines(cls: type, path: str, doc: str) -> list[str]:
-    lines = ["", f"# {doc}", f"[{path}]"]
+    lines = ["", *_comment(doc), f"[{path}]"]
     sections = []
     for f in dataclasses.fields(cls):
         if _is_section(f):
             sections.append(f)
             continue
-        lines.append(f"# {_field_comment(f)}")
+        lines.extend(_comment(_field_comment(f)))
         lines.append(f"{f.name} = {_toml_value(f.default)}")
     for f in sections:
         lines.extend(_example_lines(_hints(cls)[f.name], _join(path, f.name), f.metadata["doc"]))
@@ -653,7 +658,7 @@ def example_toml() -> str:
     for f in dataclasses.fields(Settings):
         sub = hints[f.name]
         if all(_is_section(g) for g in dataclasses.fields(sub)):
-            lines.extend(["", f"# {f.metadata['doc']}"])
+            lines.extend(["", *_comment(f.metadata["doc"])])
             for g in dataclasses.fields(sub):
                 lines.extend(_example_lines(_hints(sub)[g.name], f"{f.name}.{g.name}",
                                             g.metadata["doc"]))
