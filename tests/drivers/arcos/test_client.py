@@ -331,3 +331,21 @@ def test_closing_while_moving_stops_the_robot(emulator):
     codes = [c.code for c in emulator.commands_received()]
     assert codes[-3:] == [codec.Command.STOP, codec.Command.ENABLE, codec.Command.CLOSE]
     assert emulator.commands_received()[-2].argument == 0  # ENABLE 0
+
+
+def test_a_program_that_forgets_close_still_stops_the_robot(emulator):
+    import subprocess
+    import sys
+
+    url = emulator.serve_tcp()
+    program = (
+        "import time; from telehaptic.drivers import arcos\n"
+        f"robot = arcos.connect({url!r})\n"
+        "robot.set_velocity(0.3, 0.0)\n"
+        "time.sleep(0.5)\n"  # exits here without close(): atexit must clean up
+    )
+    subprocess.run([sys.executable, "-c", program], check=True, timeout=60)
+    assert wait_until(lambda: not emulator.is_open and not emulator.is_moving(), 5.0)
+    codes = [c.code for c in emulator.commands_received()]
+    assert codes[-3:] == [codec.Command.STOP, codec.Command.ENABLE, codec.Command.CLOSE]
+    assert emulator.counters.watchdog_trips == 0  # stopped by the client, not by the watchdog
