@@ -27,7 +27,6 @@ naming the topic and the field.
 from __future__ import annotations
 
 import json
-import math
 import os
 import threading
 import time
@@ -125,38 +124,53 @@ class ChannelSchema:
 
 
 def _matches(kind: str, value: Any, items: str | None = None) -> bool:
+    """Does an already JSON-ready value have this JSON-schema type?"""
+    t = type(value)
     if kind == "number":
-        return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))
+        return t is float or t is int or value is None
     if kind == "integer":
-        return isinstance(value, int) and not isinstance(value, bool)
+        return t is int
     if kind == "string":
-        return isinstance(value, str)
+        return t is str
     if kind == "boolean":
-        return isinstance(value, bool)
+        return t is bool
     if kind == "object":
-        return isinstance(value, dict)
+        return t is dict
     if kind == "array":
-        return isinstance(value, list) and (items is None or all(
-            _matches(items, v) for v in value))
+        return t is list and (items is None or all(_matches(items, v) for v in value))
     return False
 
 
+_INF = float("inf")
+
+
 def _jsonable(value: Any) -> Any:
-    """numpy values -> Python; non-finite floats -> None (JSON has no NaN)."""
+    """numpy values -> Python; non-finite floats -> None (JSON has no NaN).
+
+    Exact-type checks first: this runs on every recorded message, at up to 1 kHz.
+    """
+    kind = type(value)
+    if kind is float:
+        return value if -_INF < value < _INF else None  # NaN fails both comparisons
+    if kind is int or kind is str or kind is bool or value is None:
+        return value
+    if kind is list or kind is tuple:
+        return [_jsonable(v) for v in value]
+    if kind is dict:
+        return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, np.ndarray):
         return _jsonable(value.tolist())
-    if isinstance(value, (np.bool_,)):
+    if isinstance(value, np.bool_):
         return bool(value)
     if isinstance(value, np.integer):
         return int(value)
     if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
+        return _jsonable(float(value))
     if isinstance(value, Mapping):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
-    if hasattr(value, "value") and isinstance(getattr(value, "value", None), (str, int)):
+    if isinstance(getattr(value, "value", None), (str, int)):
         return value.value  # enums
     return value
 
