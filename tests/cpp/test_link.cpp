@@ -10,8 +10,11 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
+#include <new>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -19,6 +22,22 @@
 #include "telehaptic/link.hpp"
 
 namespace lk = telehaptic::link;
+
+// Counting replacements of the global operator new/delete, to prove the real-time path never
+// allocates. Weak, so that another test file's replacement (if one appears) wins at link time
+// without a clash; the test then notices its counter is not live and says so.
+namespace {
+thread_local std::uint64_t g_allocations = 0;
+}  // namespace
+__attribute__((weak)) void* operator new(std::size_t size) {
+  ++g_allocations;
+  if (void* memory = std::malloc(size == 0 ? 1 : size)) return memory;
+  throw std::bad_alloc();
+}
+__attribute__((weak)) void operator delete(void* memory) noexcept { std::free(memory); }
+__attribute__((weak)) void operator delete(void* memory, std::size_t) noexcept {
+  std::free(memory);
+}
 
 namespace {
 
@@ -502,4 +521,42 @@ TEST_CASE("reset_stats is honoured at the next poll") {
   master.poll();
   CHECK(master.stats().dropped == 0);
   CHECK(master.stats().received == 0);
+}
+
+TEST_CASE("poll, send, link_ok and stats never allocate (with and without a MAC)") {
+  {
+    const std::uint64_t before = g_allocations;
+    auto probe = std::make_unique<int>(1);  // must be counted, or the counter is not ours
+    if (g_allocations == before) {
+      MESSAGE("operator new is replaced elsewhere in this binary; allocation check skipped");
+      return;
+    }
+  }
+  for (const bool authenticated : {false, true}) {
+    auto master_config = loopback_config(lk::LinkRole::kMaster);
+    auto slave_config = loopback_config(lk::LinkRole::kSlave);
+    if (authenticated) master_config.key = slave_config.key = {'r', 't'};
+    lk::LinkEndpoint master(master_config);
+    lk::LinkEndpoint slave(slave_config);
+    master.set_peer("127.0.0.1", slave.local_port());
+    slave.set_peer("127.0.0.1", master.local_port());
+    const lk::MasterCommand command = sample_command().command;
+    const lk::SlaveFeedback feedback = sample_feedback().feedback;
+    std::uint64_t polled = 0;
+    const std::uint64_t before = g_allocations;
+    for (int round = 0; round < 50; ++round) {
+      const bool sent = master.send_command(command) == lk::SendResult::kSent;
+      slave.wait_readable(1.0);
+      polled += static_cast<std::uint64_t>(slave.poll());
+      const bool answered = slave.send_feedback(feedback) == lk::SendResult::kSent;
+      master.wait_readable(1.0);
+      polled += static_cast<std::uint64_t>(master.poll());
+      const lk::LinkStats stats = master.stats();
+      const bool ok = master.link_ok() && stats.accepted > 0;
+      if (!sent || !answered || !ok) break;
+    }
+    const std::uint64_t allocations = g_allocations - before;
+    CHECK(allocations == 0);
+    CHECK(polled == 100);
+  }
 }
