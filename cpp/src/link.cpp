@@ -626,7 +626,9 @@ int LinkEndpoint::poll() noexcept {
     has_valid_.store(true, std::memory_order_release);
     const PacketHeader& header = packet.header;
     if (header.echo_time_ns > 0 && header.echo_time_ns <= now_ns) {
-      rtt_.record(now_ns - header.echo_time_ns - header.hold_ns);
+      // A hold longer than the elapsed time is a confused peer: no sample rather than a 0.
+      const std::int64_t rtt_ns = now_ns - header.echo_time_ns - header.hold_ns;
+      if (rtt_ns >= 0) rtt_.record(rtt_ns);
     }
     if (clocks_shared_) one_way_.record(now_ns - header.sender_time_ns);
   }

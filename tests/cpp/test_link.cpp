@@ -560,3 +560,27 @@ TEST_CASE("poll, send, link_ok and stats never allocate (with and without a MAC)
     CHECK(polled == 100);
   }
 }
+
+TEST_CASE("RTT comes from the echoed timestamp minus the hold; nonsense holds give no sample") {
+  lk::LinkEndpoint master(loopback_config(lk::LinkRole::kMaster));
+  RawPeer peer;
+  master.set_peer("127.0.0.1", peer.port());
+  lk::Packet p = sample_feedback();
+  const std::int64_t now = lk::link_clock_ns();
+  p.header.sequence = 1;
+  p.header.echo_time_ns = now - 30'000'000;  // "we sent it 30 ms ago"
+  p.header.hold_ns = 10'000'000;             // "and I held it 10 ms"
+  peer.send_to(master.local_port(), encoded(p, nullptr));
+  poll_until_received(master, 1);
+  const lk::LatencySummary rtt = master.stats().rtt;
+  REQUIRE(rtt.count == 1);
+  CHECK(rtt.max_s >= 0.020);  // at least 30 - 10 ms; more only by the time the test took
+  CHECK(rtt.max_s < 10.0);
+  p.header.sequence = 2;
+  p.header.echo_time_ns = lk::link_clock_ns() - 1'000'000;
+  p.header.hold_ns = 5'000'000'000;  // longer than the time since the echo was sent
+  peer.send_to(master.local_port(), encoded(p, nullptr));
+  poll_until_received(master, 1);
+  CHECK(master.stats().accepted == 2);
+  CHECK(master.stats().rtt.count == 1);
+}
