@@ -53,31 +53,48 @@ void Sha256::reset() noexcept {
   total_bytes_ = 0;
 }
 
+namespace {
+
+// One round of FIPS 180-4 6.2.2 step 3 with the working variables renamed instead of shifted:
+// the caller rotates the argument order, so only d and h are written.
+inline void sha256_round(std::uint32_t a, std::uint32_t b, std::uint32_t c, std::uint32_t& d,
+                         std::uint32_t e, std::uint32_t f, std::uint32_t g, std::uint32_t& h,
+                         std::uint32_t k_plus_w) noexcept {
+  const std::uint32_t t1 = h + (rotr(e, 6) ^ rotr(e, 11) ^ rotr(e, 25)) + ((e & f) ^ (~e & g)) +
+                           k_plus_w;
+  const std::uint32_t t2 = (rotr(a, 2) ^ rotr(a, 13) ^ rotr(a, 22)) + ((a & b) ^ (a & c) ^ (b & c));
+  d += t1;
+  h = t1 + t2;
+}
+
+}  // namespace
+
 void Sha256::compress(const std::uint8_t* block) noexcept {
-  std::array<std::uint32_t, 64> w{};  // message schedule, FIPS 180-4 6.2.2 step 1
+  // The message schedule (6.2.2 step 1) kept as a 16-word ring: W[t] for t >= 16 overwrites
+  // W[t - 16], the only word it no longer needs.
+  std::array<std::uint32_t, 16> w{};
   for (std::size_t t = 0; t < 16; ++t) w[t] = load_be32(block + 4 * t);
-  for (std::size_t t = 16; t < 64; ++t) {
-    const std::uint32_t s0 = rotr(w[t - 15], 7) ^ rotr(w[t - 15], 18) ^ (w[t - 15] >> 3);
-    const std::uint32_t s1 = rotr(w[t - 2], 17) ^ rotr(w[t - 2], 19) ^ (w[t - 2] >> 10);
-    w[t] = w[t - 16] + s0 + w[t - 7] + s1;
-  }
   std::uint32_t a = state_[0], b = state_[1], c = state_[2], d = state_[3];
   std::uint32_t e = state_[4], f = state_[5], g = state_[6], h = state_[7];
-  for (std::size_t t = 0; t < 64; ++t) {
-    const std::uint32_t big_s1 = rotr(e, 6) ^ rotr(e, 11) ^ rotr(e, 25);
-    const std::uint32_t choose = (e & f) ^ (~e & g);
-    const std::uint32_t t1 = h + big_s1 + choose + kRoundConstants[t] + w[t];
-    const std::uint32_t big_s0 = rotr(a, 2) ^ rotr(a, 13) ^ rotr(a, 22);
-    const std::uint32_t majority = (a & b) ^ (a & c) ^ (b & c);
-    const std::uint32_t t2 = big_s0 + majority;
-    h = g;
-    g = f;
-    f = e;
-    e = d + t1;
-    d = c;
-    c = b;
-    b = a;
-    a = t1 + t2;
+  auto schedule = [&w](std::size_t t) noexcept {
+    if (t >= 16) {
+      const std::uint32_t w15 = w[(t - 15) & 15];
+      const std::uint32_t w2 = w[(t - 2) & 15];
+      const std::uint32_t s0 = rotr(w15, 7) ^ rotr(w15, 18) ^ (w15 >> 3);
+      const std::uint32_t s1 = rotr(w2, 17) ^ rotr(w2, 19) ^ (w2 >> 10);
+      w[t & 15] += s0 + w[(t - 7) & 15] + s1;
+    }
+    return kRoundConstants[t] + w[t & 15];
+  };
+  for (std::size_t t = 0; t < 64; t += 8) {
+    sha256_round(a, b, c, d, e, f, g, h, schedule(t));
+    sha256_round(h, a, b, c, d, e, f, g, schedule(t + 1));
+    sha256_round(g, h, a, b, c, d, e, f, schedule(t + 2));
+    sha256_round(f, g, h, a, b, c, d, e, schedule(t + 3));
+    sha256_round(e, f, g, h, a, b, c, d, schedule(t + 4));
+    sha256_round(d, e, f, g, h, a, b, c, schedule(t + 5));
+    sha256_round(c, d, e, f, g, h, a, b, schedule(t + 6));
+    sha256_round(b, c, d, e, f, g, h, a, schedule(t + 7));
   }
   state_[0] += a;
   state_[1] += b;
