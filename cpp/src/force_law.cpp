@@ -111,6 +111,9 @@ Eigen::Vector3d SafetyEnvelope::apply(const Eigen::Vector3d& force_n, double dt_
       limited_ = true;
     }
   }
+  // Per-axis slewing between two forces inside the ball can, in corner cases, leave it.
+  const double slewed = force.norm();
+  if (slewed > config_.max_force_n) force *= config_.max_force_n / slewed;
   last_force_n_ = force;
   return force;
 }
