@@ -1,0 +1,296 @@
+"""The pre-estimation step of seed 001 (section 2.2, figure 2), one RealTime cycle at a time.
+
+Each finger, on its own: close fast until it touches (force above a threshold), back off until it
+is free, touch again slowly so that the contact angle is known to a fraction of a step, then press
+in and out a few times and retreat. While pressing, the penetration "calculated by the distance
+the finger moves after it contacts with the object" (x = L (sin theta - sin theta_contact), L the
+fingertip lever), its rate and the fingertip force from the strain gauge (eq. 6) feed one C++
+Hunt-Crossley estimator per finger.
+
+A press is force-rate controlled: the finger velocity adapts so that the force rises at a set
+rate whatever the object, so a tin box (80 micrometres to 2 N) gets as many samples as a sponge
+(8 mm). The presses alternate between two rates so that x^n and x^n xdot stay distinguishable.
+
+`PreEstimator.step(feedback)` takes one `RealTimeFeedback` and returns the finger velocities for
+the next cycle; it is pure logic (no I/O), so it runs against the emulator and the real hand alike.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from telehaptic.core import HuntCrossleyEstimator, motion_mapping_gain
+
+FINGERS = (1, 2, 3)
+
+__all__ = [
+    "FingerPhase",
+    "PreEstimationResult",
+    "PreEstimationSettings",
+    "PreEstimator",
+    "effective_stiffness_n_per_m",
+    "fine_velocity_config",
+]
+
+
+def fine_velocity_config(motors: tuple[int, ...] = (1, 2, 3, 4)):
+    """RealTime fields for the pre-contact: velocity with LCVC = 1 (the finest velocity step),
+    absolute positions and strain back; slow presses need the resolution more than the speed."""
+    from telehaptic.drivers.barretthand import LoopFields, RealTimeConfig
+
+    fields = {m: LoopFields(velocity=True, velocity_coefficient=1, strain=m != 4,
+                            absolute_position=True) for m in motors}
+    return RealTimeConfig(motors, fields)
+
+
+def effective_stiffness_n_per_m(k: float, n: float, penetration_m: float) -> float:
+    """dF/dx of the elastic part k x^n at `penetration_m`: compares objects whatever their n."""
+    return n * k * penetration_m ** (n - 1.0)
+
+
+@dataclass(frozen=True)
+class PreEstimationSettings:
+    fingertip_lever_m: float = 0.12  # joint to fingertip; x = L (sin theta - sin theta_contact)
+    # Velocities suit a RealTime loop with LCVC = 1 (`fine_velocity_config`): on the BH8-280 that
+    # resolves 1/16 count per ms (7.5e-4 rad/s) up to about 0.095 rad/s.
+    approach_velocity_rad_s: float = 0.09
+    touch_velocity_rad_s: float = 0.002  # slow second touch: fixes the contact angle to ~2 um
+    contact_force_n: float = 0.05
+    light_force_n: float = 2.0  # "contact the object slightly"
+    press_force_rates_n_s: tuple[float, ...] = (3.0, 8.0, 3.0, 8.0)
+    press_velocity_range_rad_s: tuple[float, float] = (0.00075, 0.09)
+    retreat_rad: float = 0.15  # how far to open after the last press
+    max_cycles: int = 6000  # give up (and report) after this many cycles
+    # estimator; samples under min_estimation_force_n are left out: there one strain count is a
+    # large relative error, which the log-domain exponent estimate would weigh heavily.
+    min_estimation_force_n: float = 0.1
+    initial_exponent: float = 1.5
+    estimate_exponent: bool = True
+    forgetting: float = 1.0
+    # eq. 4: k_p = k_e * mean stiffness, clamped
+    k_e: float = 1.0e-4
+    k_p_range: tuple[float, float] = (0.02, 5.0)
+    reference_penetration_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        if not 0 < self.contact_force_n < self.light_force_n:
+            raise ValueError(
+                f"pre-estimation: need 0 < contact_force_n ({self.contact_force_n}) < "
+                f"light_force_n ({self.light_force_n})"
+            )
+        if not self.press_force_rates_n_s or min(self.press_force_rates_n_s) <= 0:
+            raise ValueError("pre-estimation: press_force_rates_n_s must be positive rates")
+        low, high = self.press_velocity_range_rad_s
+        if not 0 < low < high:
+            raise ValueError("pre-estimation: press_velocity_range_rad_s must be 0 < low < high")
+
+
+class FingerPhase(enum.Enum):
+    APPROACH = "approach"  # closing fast toward the object
+    BACK_OFF = "back_off"  # opening until free again
+    TOUCH = "touch"  # closing slowly to find the contact angle precisely
+    PRESS = "press"  # force-rate controlled press in
+    RELEASE = "release"  # back out to the contact angle
+    RETREAT = "retreat"  # open away from the object
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass
+class _Finger:
+    estimator: HuntCrossleyEstimator
+    phase: FingerPhase = FingerPhase.APPROACH
+    contact_angle_rad: float | None = None
+    press: int = 0
+    velocity_rad_s: float = 0.0
+    previous_angle_rad: float | None = None
+    previous_force_n: float = 0.0
+    previous_time_s: float | None = None
+    start_angle_rad: float | None = None
+    last_free_angle_rad: float | None = None
+
+
+@dataclass(frozen=True)
+class PreEstimationResult:
+    k: dict[int, float]
+    lam: dict[int, float]
+    n: dict[int, float]
+    samples: dict[int, int]
+    contact_angle_rad: dict[int, float]
+    stiffness_n_per_m: dict[int, float]  # effective dF/dx at the reference penetration
+    mean_stiffness_n_per_m: float
+    mean_k: float
+    k_p: float
+    cycles: int
+    duration_s: float
+    failed_fingers: tuple[int, ...] = field(default=())
+
+
+class PreEstimator:
+    def __init__(self, settings: PreEstimationSettings | None = None) -> None:
+        self.settings = settings or PreEstimationSettings()
+        s = self.settings
+        self.fingers = {
+            f: _Finger(HuntCrossleyEstimator(n=s.initial_exponent, forgetting=s.forgetting,
+                                             estimate_exponent=s.estimate_exponent,
+                                             min_force_n=s.min_estimation_force_n))
+            for f in FINGERS
+        }
+        self.cycles = 0
+        self._start_time_s: float | None = None
+        self._last_time_s = 0.0
+
+    @property
+    def done(self) -> bool:
+        return all(f.phase in (FingerPhase.DONE, FingerPhase.FAILED) for f in self.fingers.values())
+
+    def phases(self) -> dict[int, str]:
+        return {i: f.phase.value for i, f in self.fingers.items()}
+
+    def step(self, joint_angles_rad: Mapping[int, float | None],
+             fingertip_forces_n: Mapping[int, float], time_s: float) -> dict[int, float]:
+        """One cycle: feedback in, velocities (rad/s, + closes) for fingers 1-3 and spread out."""
+        s = self.settings
+        if self._start_time_s is None:
+            self._start_time_s = time_s
+        self._last_time_s = time_s
+        self.cycles += 1
+        velocities: dict[int, float] = {4: 0.0}
+        for index, finger in self.fingers.items():
+            angle = joint_angles_rad.get(index)
+            force = float(fingertip_forces_n.get(index, 0.0))
+            if angle is None:
+                finger.phase = FingerPhase.FAILED
+                velocities[index] = 0.0
+                continue
+            if finger.start_angle_rad is None:
+                finger.start_angle_rad = angle
+            if self.cycles > s.max_cycles and finger.phase not in (FingerPhase.DONE,
+                                                                    FingerPhase.RETREAT):
+                finger.phase = FingerPhase.FAILED
+            velocities[index] = self._finger_step(finger, angle, force, time_s)
+            finger.previous_angle_rad, finger.previous_force_n = angle, force
+            finger.previous_time_s = time_s
+        return velocities
+
+    def _finger_step(self, finger: _Finger, angle: float, force: float, time_s: float) -> float:
+        s = self.settings
+        phase = finger.phase
+        if phase is FingerPhase.APPROACH:
+            if force > s.contact_force_n:
+                finger.phase = FingerPhase.BACK_OFF
+                return -s.approach_velocity_rad_s / 4
+            return s.approach_velocity_rad_s
+        if phase is FingerPhase.BACK_OFF:
+            if force <= 0.0:
+                finger.phase = FingerPhase.TOUCH
+                return s.touch_velocity_rad_s
+            return -s.approach_velocity_rad_s / 4
+        if phase is FingerPhase.TOUCH:
+            if force <= 0.0:
+                finger.last_free_angle_rad = angle
+            if force > s.contact_force_n:
+                # The contact angle is the last angle at which the gauge read no force: within
+                # one slow step and one strain count of where the surface is.
+                finger.contact_angle_rad = (finger.last_free_angle_rad
+                                            if finger.last_free_angle_rad is not None else angle)
+                finger.phase = FingerPhase.PRESS
+                finger.velocity_rad_s = s.touch_velocity_rad_s
+            else:
+                return s.touch_velocity_rad_s
+        if finger.phase in (FingerPhase.PRESS, FingerPhase.RELEASE):
+            self._feed_estimator(finger, angle, force, time_s)
+            return self._press_step(finger, force, time_s)
+        if finger.phase is FingerPhase.RETREAT:
+            assert finger.contact_angle_rad is not None
+            # Back toward where it started, but never past the open stop.
+            floor = finger.start_angle_rad if finger.start_angle_rad is not None else 0.0
+            target = max(finger.contact_angle_rad - s.retreat_rad, floor)
+            if angle <= target + 0.005:
+                finger.phase = FingerPhase.DONE
+                return 0.0
+            return -s.approach_velocity_rad_s / 2
+        return 0.0
+
+    def _feed_estimator(self, finger: _Finger, angle: float, force: float, time_s: float) -> None:
+        s = self.settings
+        assert finger.contact_angle_rad is not None
+        if finger.previous_angle_rad is None or finger.previous_time_s is None:
+            return
+        dt = time_s - finger.previous_time_s
+        if dt <= 0:
+            return
+        lever = s.fingertip_lever_m
+        x = lever * (math.sin(angle) - math.sin(finger.contact_angle_rad))
+        x_previous = lever * (math.sin(finger.previous_angle_rad)
+                              - math.sin(finger.contact_angle_rad))
+        xdot = (x - x_previous) / dt
+        finger.estimator.update(x, xdot, force)
+
+    def _press_step(self, finger: _Finger, force: float, time_s: float) -> float:
+        s = self.settings
+        low, high = s.press_velocity_range_rad_s
+        rate_target = s.press_force_rates_n_s[finger.press % len(s.press_force_rates_n_s)]
+        dt = (time_s - finger.previous_time_s) if finger.previous_time_s is not None else 0.0
+        measured_rate = (force - finger.previous_force_n) / dt if dt > 0 else 0.0
+        speed = abs(finger.velocity_rad_s)
+        if finger.phase is FingerPhase.PRESS:
+            if force >= s.light_force_n:
+                finger.phase = FingerPhase.RELEASE
+                finger.velocity_rad_s = -speed
+                return finger.velocity_rad_s
+            if measured_rate > 0:
+                speed *= min(max((rate_target / measured_rate) ** 0.5, 0.5), 2.0)
+            else:
+                speed *= 1.5  # not loading yet: speed up
+            finger.velocity_rad_s = min(max(speed, low), high)
+            return finger.velocity_rad_s
+        # RELEASE: unload at the same force rate, until free
+        if force <= s.contact_force_n / 2:
+            finger.press += 1
+            if finger.press >= len(s.press_force_rates_n_s):
+                finger.phase = FingerPhase.RETREAT
+                return -s.approach_velocity_rad_s / 2
+            finger.phase = FingerPhase.PRESS
+            finger.velocity_rad_s = low
+            return finger.velocity_rad_s
+        if measured_rate < 0:
+            speed *= min(max((rate_target / -measured_rate) ** 0.5, 0.5), 2.0)
+        else:
+            speed *= 1.5
+        finger.velocity_rad_s = -min(max(speed, low), high)
+        return finger.velocity_rad_s
+
+    def result(self) -> PreEstimationResult:
+        s = self.settings
+        estimated = {i: f for i, f in self.fingers.items() if f.estimator.has_estimate}
+        stiffness = {
+            i: effective_stiffness_n_per_m(f.estimator.k, f.estimator.n, s.reference_penetration_m)
+            for i, f in estimated.items()
+        }
+        mean_stiffness = sum(stiffness.values()) / len(stiffness) if stiffness else 0.0
+        mean_k = (sum(f.estimator.k for f in estimated.values()) / len(estimated)
+                  if estimated else 0.0)
+        # Eq. 4. With n estimated the k_i have different units (N/m^n), so the gain uses the
+        # effective stiffness (N/m); with the seed's fixed n it is the seed's mean(k_i).
+        basis = mean_stiffness if s.estimate_exponent else mean_k
+        k_p = motion_mapping_gain(s.k_e, basis, *s.k_p_range)
+        return PreEstimationResult(
+            k={i: f.estimator.k for i, f in estimated.items()},
+            lam={i: f.estimator.lam for i, f in estimated.items()},
+            n={i: f.estimator.n for i, f in estimated.items()},
+            samples={i: f.estimator.samples for i, f in self.fingers.items()},
+            contact_angle_rad={i: f.contact_angle_rad for i, f in self.fingers.items()
+                               if f.contact_angle_rad is not None},
+            stiffness_n_per_m=stiffness,
+            mean_stiffness_n_per_m=mean_stiffness,
+            mean_k=mean_k,
+            k_p=k_p,
+            cycles=self.cycles,
+            duration_s=self._last_time_s - (self._start_time_s or self._last_time_s),
+            failed_fingers=tuple(i for i, f in self.fingers.items()
+                                 if f.phase is FingerPhase.FAILED or not f.estimator.has_estimate),
+        )

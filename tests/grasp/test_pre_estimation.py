@@ -1,0 +1,77 @@
+"""The pre-estimation step (seed 001, figure 2) against the emulated BarrettHand over a pty."""
+
+from __future__ import annotations
+
+import pytest
+from telehaptic.drivers import barretthand
+
+from telehaptic.grasp.pre_estimation import (
+    PreEstimationSettings,
+    PreEstimator,
+    fine_velocity_config,
+)
+
+CYCLE_S = 0.01  # the emulator's physics step per RealTime cycle in its fast mode
+
+
+def pre_estimate(object_name: str, **settings) -> tuple[barretthand.EmulatorTruth, object]:
+    emulator = barretthand.Emulator(object_name=object_name, cycle_step_s=CYCLE_S)
+    try:
+        path = emulator.serve_pty()
+        with barretthand.connect(path, model="bh8-280", baud=38400) as hand:
+            hand.initialize()
+            hand.open_fingers()
+            hand.calibration = hand.calibration.with_zero_from_samples(
+                [hand.strain_counts() for _ in range(3)]
+            )
+            estimator = PreEstimator(PreEstimationSettings(**settings))
+            with hand.realtime(fine_velocity_config()) as loop:
+                feedback = loop.cycle()
+                while not estimator.done:
+                    # The emulator advances CYCLE_S per cycle: that is this test's clock.
+                    velocities = estimator.step(feedback.joint_angles_rad,
+                                                feedback.fingertip_forces_n,
+                                                estimator.cycles * CYCLE_S)
+                    feedback = loop.cycle(velocities)
+            truth = emulator.truth()
+    finally:
+        emulator.close()
+    return truth, estimator.result()
+
+
+@pytest.fixture(scope="module")
+def soft_and_stiff():
+    return {name: pre_estimate(name) for name in ("sponge", "rubber")}
+
+
+@pytest.mark.parametrize("name", ["sponge", "rubber"])
+def test_estimates_the_object_and_leaves_it(soft_and_stiff, name):
+    truth, result = soft_and_stiff[name]
+    preset = barretthand.OBJECTS[name]
+    assert result.failed_fingers == ()
+    true_stiffness = preset.effective_stiffness_n_per_m(0.005)
+    # Stated bound: effective stiffness within 15 %, n within 0.1, on every finger.
+    for finger in (1, 2, 3):
+        assert result.stiffness_n_per_m[finger] == pytest.approx(true_stiffness, rel=0.15)
+        assert result.n[finger] == pytest.approx(preset.n, abs=0.1)
+        assert result.samples[finger] > 100
+    # "contact the object slightly for a while and then leave it"
+    assert all(force == 0.0 for force in truth.contact_forces_n.values())
+
+
+def test_motion_mapping_gain_follows_stiffness(soft_and_stiff):
+    soft, stiff = soft_and_stiff["sponge"][1], soft_and_stiff["rubber"][1]
+    assert stiff.k_p > 10 * soft.k_p
+
+
+def test_fixed_exponent_is_the_seed_estimator():
+    _, result = pre_estimate("sponge", estimate_exponent=False, initial_exponent=1.0)
+    assert set(result.n.values()) == {1.0}
+    assert result.mean_k == pytest.approx(barretthand.OBJECTS["sponge"].k, rel=0.15)
+
+
+def test_settings_are_checked():
+    with pytest.raises(ValueError, match="contact_force_n"):
+        PreEstimationSettings(contact_force_n=3.0, light_force_n=2.0)
+    with pytest.raises(ValueError, match="press_velocity_range"):
+        PreEstimationSettings(press_velocity_range_rad_s=(0.1, 0.01))
