@@ -103,17 +103,15 @@ Eigen::Vector3d SafetyEnvelope::apply(const Eigen::Vector3d& force_n, double dt_
     force *= config_.max_force_n / magnitude;
     limited_ = true;
   }
+  // Slew-limit the change as a vector: the result lies between the last force and the
+  // (already clamped) target, so it stays inside the magnitude limit too.
   const double step = config_.max_force_rate_n_per_s * std::clamp(dt_s, 0.0, 0.01);
-  for (int i = 0; i < 3; ++i) {
-    const double delta = force[i] - last_force_n_[i];
-    if (std::abs(delta) > step) {
-      force[i] = last_force_n_[i] + std::copysign(step, delta);
-      limited_ = true;
-    }
+  const Eigen::Vector3d delta = force - last_force_n_;
+  const double change = delta.norm();
+  if (change > step) {
+    force = last_force_n_ + delta * (step / change);
+    limited_ = true;
   }
-  // Per-axis slewing between two forces inside the ball can, in corner cases, leave it.
-  const double slewed = force.norm();
-  if (slewed > config_.max_force_n) force *= config_.max_force_n / slewed;
   last_force_n_ = force;
   return force;
 }

@@ -70,7 +70,7 @@ def test_envelope_bounds_magnitude_and_slew_for_any_input(forces) -> None:
     for f in forces:
         out = envelope.apply(np.array(f), 0.001)
         assert np.linalg.norm(out) <= 5.0 + 1e-9
-        assert np.all(np.abs(out - last) <= 1.0 + 1e-9)  # 1000 N/s over 1 ms
+        assert np.linalg.norm(out - last) <= 1.0 + 1e-9  # 1000 N/s over 1 ms
         last = out
     nan = envelope.apply(np.array([math.nan, 0.0, 0.0]), 0.001)
     assert np.all(np.isfinite(nan)) and envelope.limited

@@ -78,10 +78,10 @@ ForceLawOutput evaluate(const ForceLawConfig& config, const ForceLawInput& input
 
 struct SafetyEnvelopeConfig {
   double max_force_n = 8.0;
-  double max_force_rate_n_per_s = 2000.0;  // 2 N per 1 ms tick
+  double max_force_rate_n_per_s = 2000.0;  // |dF/dt|: 2 N per 1 ms tick
 };
 
-// Magnitude clamp plus per-axis slew limit; non-finite input becomes zero.
+// Magnitude clamp plus a slew limit on the force vector; non-finite input becomes zero.
 class SafetyEnvelope {
  public:
   explicit SafetyEnvelope(const SafetyEnvelopeConfig& config = SafetyEnvelopeConfig{}) noexcept
