@@ -24,6 +24,7 @@ from telehaptic.drivers.falcon.discovery import (
 )
 from telehaptic.drivers.falcon.errors import FalconError, FalconNotHomedError
 from telehaptic.drivers.falcon.firmware import (
+    NORMAL_BAUD,
     FirmwareLoadReport,
     load_firmware,
     read_firmware_image,
@@ -88,7 +89,8 @@ class Falcon:
             info = find_falcon(serial_number, sysfs_root, dev_root)
             check_tty_access(info)
             path = info.tty_path
-        return cls(FalconSerialPort(path, 9600, info))
+        # A Falcon whose firmware already runs talks at the normal-mode rate.
+        return cls(FalconSerialPort(path, NORMAL_BAUD, info))
 
     # -- frames ------------------------------------------------------------------------------
     def exchange(
@@ -118,7 +120,7 @@ class Falcon:
 
     def firmware_loaded(self, tries: int = 3) -> bool:
         """True if the nVent firmware answers frames (a loader stays silent)."""
-        self.port.purge()
+        switch_to_normal_mode(self.port)  # latency 1 ms, 1456312 baud, purge
         return any(self.exchange(timeout_s=0.05) is not None for _ in range(tries))
 
     def load_firmware(self, image_path: str | Path, *, attempts: int = 10) -> FirmwareLoadReport:

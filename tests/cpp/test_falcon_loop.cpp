@@ -184,3 +184,49 @@ TEST_CASE("falcon loop: a silent device is a comm fault and the force goes to ze
   CHECK(s.missed_replies >= 99);
   CHECK(s.motor_counts == std::array<std::int16_t, 3>{0, 0, 0});
 }
+
+namespace {
+// A device that answers every frame, but buries each reply in line noise and splits it.
+class NoisyChannel final : public FalconChannel {
+ public:
+  bool send(const falcon::Frame& frame) noexcept override {
+    sim_.receive(frame.data(), frame.size(), 0);
+    std::array<std::uint8_t, 64> reply{};
+    const std::size_t n = sim_.take_output(reply.data(), reply.size());
+    const std::uint8_t noise[] = {'<', 'Z', 0x00, '>', 0xFF, '<', 'A', 'A'};
+    pending_.assign(noise, noise + (count_++ % 8));
+    pending_.insert(pending_.end(), reply.begin(), reply.begin() + static_cast<std::ptrdiff_t>(n));
+    return true;
+  }
+  long receive(std::uint8_t* buffer, std::size_t capacity, std::int64_t) noexcept override {
+    const std::size_t n = std::min<std::size_t>({capacity, pending_.size(), 7});  // in pieces
+    std::copy(pending_.begin(), pending_.begin() + static_cast<std::ptrdiff_t>(n), buffer);
+    pending_.erase(pending_.begin(), pending_.begin() + static_cast<std::ptrdiff_t>(n));
+    return static_cast<long>(n);
+  }
+  SimFalcon sim_;
+  std::vector<std::uint8_t> pending_;
+  std::size_t count_ = 0;
+};
+}  // namespace
+
+TEST_CASE("falcon loop: replies split and buried in line noise still arrive, every one") {
+  auto channel = std::make_unique<NoisyChannel>();
+  NoisyChannel& noisy = *channel;
+  FalconLoop loop(Rig::make_config(), std::move(channel));
+  loop.on_start();
+  for (std::uint64_t i = 0; i < 200; ++i) {
+    TickInfo info;
+    info.tick = i;
+    info.period_s = 0.001;
+    info.wake_ns = 1'000'000'000 + static_cast<std::int64_t>(i) * 1'000'000;
+    loop.run_one_tick(info);
+  }
+  const FalconTickState s = loop.snapshot();
+  CHECK(s.replies == 199);  // every reply to the 199 frames sent before the last tick
+  CHECK(s.missed_replies == 0);
+  CHECK(s.bytes_discarded > 0);
+  CHECK(s.homed);
+  CHECK(s.position_m[2] == doctest::Approx(0.11).epsilon(0.002));
+  CHECK(noisy.sim_.state().frames_received == 200);
+}

@@ -90,6 +90,7 @@ def test_homing_without_firmware_says_so() -> None:
 
 def test_warm_falcon_needs_no_firmware() -> None:
     with SimFalconPty(cold=False) as emulator, Falcon.open(emulator.path) as falcon:
+        assert falcon.port.baudrate == 1456312  # normal mode from the start
         assert falcon.firmware_loaded()
         report = falcon.home(timeout_s=5.0)
         assert report.frames >= 1
