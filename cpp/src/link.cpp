@@ -346,9 +346,11 @@ std::string describe(const DecodeResult& r) {
     case RejectReason::kBadKind:
       return name + ": kind " + std::to_string(r.actual) +
              ", expected 1 (master_command) or 2 (slave_feedback)";
-    case RejectReason::kBadFlags:
-      return name + ": flags 0x" + std::to_string(r.actual) + at +
-             " has undefined bits (only bit 0, authenticated, is defined)";
+    case RejectReason::kBadFlags: {
+      char text[96];
+      std::snprintf(text, sizeof text, ": flags 0x%02llx", static_cast<unsigned long long>(r.actual));
+      return name + text + at + " has undefined bits (only bit 0, authenticated, is defined)";
+    }
     case RejectReason::kBadSize:
       return name + ": " + std::to_string(r.actual) + " bytes, expected " +
              std::to_string(r.expected) + " for this kind and flags";

@@ -219,7 +219,7 @@ def test_authenticated_packet_is_the_plain_one_flagged_plus_a_truncated_hmac() -
         (lambda b: b"XHLK" + b[4:], "bad_magic", "magic"),
         (lambda b: b[:4] + b"\x02" + b[5:], "bad_version", "version 2"),
         (lambda b: b[:5] + b"\x09" + b[6:], "bad_kind", "kind 9"),
-        (lambda b: b[:6] + b"\x80" + b[7:], "bad_flags", "undefined bits"),
+        (lambda b: b[:6] + b"\x80" + b[7:], "bad_flags", "flags 0x80 at byte 6 has undefined bits"),
         (lambda b: b + b"\x00", "bad_size", "121 bytes, expected 120"),
         (lambda b: b[:5] + b"\x02" + b[6:], "bad_size", "expected 192"),
         (lambda b: b[:7] + b"\x01" + b[8:], "bad_reserved", "byte 7"),
