@@ -1,6 +1,6 @@
 """Latency of the master/slave UDP link on loopback at 1 kHz, beside the raw-socket floor.
 
-    python tools/bench/link_bench.py [--duration S] [--rate HZ] [--json]
+    python tools/bench/link_bench.py [--duration S] [--rate HZ] [--relay-delay-ms MS] [--json]
 
 Every run is two C++ threads in this process (no Python, no GIL in the timed path), both
 endpoints on 127.0.0.1 (one CLOCK_MONOTONIC, so one-way latency is meaningful):
@@ -11,6 +11,8 @@ endpoints on 127.0.0.1 (one CLOCK_MONOTONIC, so one-way latency is meaningful):
 - wire+mac: the same with HMAC-SHA256 on both sides;
 - tick:     both sides poll only at their own 1 kHz ticks, half a period apart, as the real
             loops do: adds the time a packet waits in the socket for the receiver's next tick;
+- py+relay: (with --relay-delay-ms) the py-slave run through telehaptic.grasp.relay with that
+            delay each way and --relay-loss (default 5 %) loss each way;
 - py-slave: the C++ master ticking at 1 kHz (poll, send) and the slave in Python in this
             thread (wait_readable, poll, send_feedback, GIL released around the socket calls),
             answering each command on arrival: the shape of the real system.
@@ -28,19 +30,29 @@ import sys
 import time
 
 from telehaptic import _core, core
+from telehaptic.grasp.relay import Impairment, UdpRelay
 
 
 def us(seconds: float) -> str:
     return f"{seconds * 1e6:8.1f}"
 
 
-def python_slave_run(duration_s: float, rate_hz: float) -> dict:
+def python_slave_run(duration_s: float, rate_hz: float, impairment: Impairment | None = None
+                     ) -> dict:
     master = _core._LinkBenchMaster(rate_hz)
-    slave = core.LinkEndpoint("slave", "127.0.0.1", peer_host="127.0.0.1",
-                              peer_port=master.local_port)
+    slave = core.LinkEndpoint("slave", "127.0.0.1")
+    relay = None
+    if impairment is None:
+        slave.set_peer("127.0.0.1", master.local_port)
+        master_peer_port = slave.local_port
+    else:
+        relay = UdpRelay(("127.0.0.1", master.local_port), ("127.0.0.1", slave.local_port),
+                         impairment, seed=1).start()
+        slave.set_peer(*relay.b_address)
+        master_peer_port = relay.a_address[1]
     reply = core.SlaveFeedback()
     work = []
-    master.start(slave.local_port)
+    master.start(master_peer_port)
     try:
         end = time.monotonic() + duration_s
         while time.monotonic() < end:
@@ -52,11 +64,17 @@ def python_slave_run(duration_s: float, rate_hz: float) -> dict:
                 work.append(time.perf_counter() - started)
     finally:
         master.stop()
+        relay_stats = relay.stats() if relay else None
+        if relay:
+            relay.stop()
     work.sort()
     summary = {"count": len(work), "p50_s": work[len(work) // 2] if work else 0.0,
                "p99_s": work[int(len(work) * 0.99)] if work else 0.0,
                "max_s": work[-1] if work else 0.0}
-    return {"master": master.stats(), "slave": slave.stats(), "slave_work": summary}
+    result = {"master": master.stats(), "slave": slave.stats(), "slave_work": summary}
+    if relay_stats:
+        result["relay_lost"] = {d: relay_stats[d]["lost"] for d in ("a_to_b", "b_to_a")}
+    return result
 
 
 def main() -> int:
@@ -65,6 +83,9 @@ def main() -> int:
     parser.add_argument("--rate", type=float, default=1000.0, help="packet rate, Hz")
     parser.add_argument("--codec-iterations", type=int, default=200_000)
     parser.add_argument("--json", action="store_true", help="print one JSON object instead")
+    parser.add_argument("--relay-delay-ms", type=float, default=None,
+                        help="also run the Python slave through the impairing relay")
+    parser.add_argument("--relay-loss", type=float, default=0.05)
     args = parser.parse_args()
     if args.duration <= 0 or args.rate <= 0:
         parser.error("--duration and --rate must be > 0")
@@ -76,6 +97,9 @@ def main() -> int:
         "tick": _core._link_loopback_benchmark(args.duration, args.rate, "tick"),
         "py-slave": python_slave_run(args.duration, args.rate),
     }
+    if args.relay_delay_ms is not None:
+        impairment = Impairment(delay_s=args.relay_delay_ms / 1000.0, loss=args.relay_loss)
+        runs["py+relay"] = python_slave_run(args.duration, args.rate, impairment)
     codec = _core._link_codec_benchmark(args.codec_iterations)
 
     if args.json:
@@ -112,6 +136,9 @@ def main() -> int:
               f"slave {slave['accepted']}, "
               f"lost {slave['lost']}+{master['lost']}, dropped {slave['dropped']}+"
               f"{master['dropped']}, superseded at master {master['superseded']}")
+        if "relay_lost" in run:
+            print(f"{'':10} relay dropped {run['relay_lost']['a_to_b']} commands and "
+                  f"{run['relay_lost']['b_to_a']} feedback packets")
     print("codec (ns per packet):")
     for kind in ("master_command", "slave_feedback"):
         for suffix in ("", "_mac"):
