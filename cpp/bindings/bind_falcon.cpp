@@ -219,10 +219,12 @@ class ReplayChannel final : public FalconChannel {
 };
 
 // Owns what the loop's channel points at, so Python lifetimes cannot dangle.
+// Members are destroyed in reverse order: the loop (whose destructor stops the thread) goes
+// first, while the emulator and the hooks it calls are still alive.
 struct PyFalconLoop {
   std::shared_ptr<SimFalcon> sim;  // null for a real fd
+  std::vector<std::shared_ptr<FalconTickHook>> hooks;  // kept alive while the loop runs
   std::unique_ptr<FalconLoop> loop;
-  std::vector<std::shared_ptr<RecordingHook>> hooks;
 };
 
 FalconLoopConfig make_loop_config(py::kwargs kwargs) {
@@ -721,6 +723,20 @@ void bind_falcon(py::module_& m) {
              self.loop->grasp_mailbox().post_fingers(forces_n, monotonic_now_ns());
            },
            py::arg("finger_forces_n"), "Three fingertip forces; the mailbox keeps their mean (eq. 7).")
+      .def("add_hook",
+           [](PyFalconLoop& self, std::shared_ptr<FalconTickHook> hook) {
+             // A C++ hook built by another binding (e.g. GraspMasterLink); the loop keeps it.
+             if (!hook) throw std::invalid_argument("add_hook: hook is None");
+             self.loop->add_hook(*hook);
+             self.hooks.push_back(std::move(hook));
+           },
+           py::arg("hook"), "Attach a C++ FalconTickHook (only while the loop is stopped).")
+      .def("clear_hooks",
+           [](PyFalconLoop& self) {
+             self.loop->clear_hooks();
+             self.hooks.clear();
+           },
+           "Detach every hook (only while the loop is stopped).")
       .def("add_recording_hook",
            [](PyFalconLoop& self, std::size_t capacity, double grasp_force_n) {
              auto hook = std::make_shared<RecordingHook>(capacity, grasp_force_n);

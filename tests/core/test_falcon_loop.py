@@ -176,3 +176,19 @@ def test_bad_loop_options_are_named() -> None:
         FalconLoop.with_sim(SimFalcon(), max_force_n=12.0)
     with pytest.raises(ValueError, match="k_p"):
         FalconLoop.with_sim(SimFalcon(), **QUIET).set_k_p(float("nan"))
+
+
+def test_hooks_are_attached_only_while_stopped_and_can_be_cleared() -> None:
+    sim = SimFalcon()
+    loop = FalconLoop.with_sim(sim, **QUIET)
+    with pytest.raises(ValueError, match="None"):
+        loop.add_hook(None)
+    first = loop.add_recording_hook(capacity=50)
+    loop.clear_hooks()
+    second = loop.add_recording_hook(capacity=50)
+    with loop:
+        loop.start()
+        wait_for(lambda: second.count == 50)
+        with pytest.raises(RuntimeError, match="stopped"):
+            loop.clear_hooks()
+    assert first.count == 0
