@@ -146,8 +146,10 @@ def test_snapshots_and_stats_are_readable_while_python_hogs_the_gil() -> None:
         while time.monotonic() < end:
             pass
         assert loop.snapshot()["tick"] - first >= 30
+        wait_for(lambda: loop.stats()["ticks"] >= 500)  # a wide window to see the reset in
+        before = loop.stats()["ticks"]
         loop.reset_stats()
-        wait_for(lambda: 0 < loop.stats()["ticks"] < 200)
+        wait_for(lambda: 0 < loop.stats()["ticks"] < before)
 
 
 @pytest.mark.parametrize(

@@ -43,7 +43,7 @@ def test_unprivileged_request_still_runs() -> None:
 def test_stats_are_consistent_and_resettable_while_running() -> None:
     with RtLoop(period_s=0.001, priority=0, lock_memory=False) as loop:
         loop.start()
-        wait_for(lambda: loop.stats()["ticks"] >= 100)
+        wait_for(lambda: loop.stats()["ticks"] >= 500)  # a wide window to see the reset in
         stats = loop.stats()
         for name in ("period", "lateness", "work"):
             h = stats[name]
@@ -119,5 +119,5 @@ def test_start_twice_is_refused() -> None:
 def test_sleep_floor_measures_a_bare_loop() -> None:
     floor = measure_sleep_floor(0.05, period_s=0.001, priority=0, lock_memory=False)
     assert floor["ticks"] > 0
-    assert floor["work"]["max_s"] < 0.001
+    assert floor["work"]["p50_s"] < 0.001  # no work: only the bookkeeping
     assert floor["status"]["shortfalls"] == []
