@@ -222,12 +222,22 @@ void FalconLoop::render(const TickInfo& info, FalconTickState& state) noexcept {
   if (may_push) wanted = evaluate(law, input);
   state.grasp_stale = wanted.grasp_stale;
   state.law_force_n = arr(wanted.force_n);
-  const Eigen::Vector3d enveloped = envelope_.apply(wanted.force_n, info.period_s);
-  const MotorCommand command = kinematics_.motor_commands(input.position_m, enveloped);
-  state.force_n = arr(command.force_applied_n);
-  state.torque_nm = arr(command.torque_nm);
-  state.force_limited = envelope_.limited() || command.force_limited || command.counts_clamped;
-  state.motor_counts = may_push ? command.counts : std::array<std::int16_t, 3>{0, 0, 0};
+  if (may_push) {
+    const Eigen::Vector3d enveloped = envelope_.apply(wanted.force_n, info.period_s);
+    const MotorCommand command = kinematics_.motor_commands(input.position_m, enveloped);
+    state.force_n = arr(command.force_applied_n);
+    state.torque_nm = arr(command.torque_nm);
+    state.force_limited = envelope_.limited() || command.force_limited || command.counts_clamped;
+    state.motor_counts = command.counts;
+  } else {
+    // Cut to zero at once (not homed, no position, or the device is not answering); when
+    // pushing may resume, the envelope ramps the force in from zero.
+    envelope_.reset();
+    state.force_n = {0.0, 0.0, 0.0};
+    state.torque_nm = {0.0, 0.0, 0.0};
+    state.force_limited = false;
+    state.motor_counts = {0, 0, 0};
+  }
 
   falcon::HostCommand out;
   out.motor_counts = state.motor_counts;

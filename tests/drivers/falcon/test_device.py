@@ -99,3 +99,20 @@ def test_warm_falcon_needs_no_firmware() -> None:
 def test_no_such_port(tmp_path: Path) -> None:
     with pytest.raises(FalconNotFoundError, match=r"no such device"):
         Falcon.open(str(tmp_path / "ttyUSB9"))
+
+
+def test_a_device_that_goes_silent_mid_run_gets_zero_force() -> None:
+    with SimFalconPty(cold=False) as emulator, Falcon.open(emulator.path) as falcon:
+        falcon.home(timeout_s=5.0)
+        loop = falcon.start_loop(lost_reply_fault_ticks=20, **QUIET)
+        law = ForceLawConfig()
+        law.kind = ForceLawKind.SPRING_DAMPER
+        law.anchor_m = (0.0, 0.0, 0.14)
+        law.stiffness_n_per_m = 200.0
+        loop.set_force_law(law)
+        wait_for(lambda: loop.snapshot()["motor_counts"] != (0, 0, 0))
+        emulator.server.stop()  # the device stops answering (a stalled or unplugged Falcon)
+        wait_for(lambda: loop.snapshot()["comm_fault"])
+        snap = loop.snapshot()
+        assert snap["motor_counts"] == (0, 0, 0) and snap["force_n"] == (0.0, 0.0, 0.0)
+        assert snap["comm_faults"] == 1
