@@ -5,6 +5,7 @@
 #include <sys/mman.h>
 #include <time.h>
 
+#include <array>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -144,6 +145,11 @@ void RtLoop::run(std::atomic<int>* ready) {
                             " in /etc/security/limits.d, or LimitRTPRIO= in the unit); running "
                             "at normal priority\n";
     }
+  }
+  if (status_.mlock_granted) {
+    // Touch the stack once so its pages are resident (and locked) before the first deadline.
+    std::array<volatile unsigned char, 64 * 1024> stack{};
+    stack[stack.size() - 1] = 1;
   }
   ready->store(1, std::memory_order_release);  // status_ is final from here on
 
