@@ -80,10 +80,37 @@ def _demo(context: SessionContext) -> list[Session]:
                                  recorder=context.recorder("demo"))]
 
 
+def _guidance(context: SessionContext) -> list[Session]:
+    from telehaptic.guidance.session import GuidanceSession
+
+    return [GuidanceSession(context.settings.guidance, sim=context.sim, log=context.log,
+                            recorder=context.recorder("guidance"))]
+
+
+def _grasp(context: SessionContext) -> list[Session]:
+    from telehaptic.grasp.session import GraspSession
+
+    return [GraspSession(context.settings.grasp, sim=context.sim, log=context.log,
+                         recorder=context.recorder("grasp"))]
+
+
+def _grasp_enabled(settings: Settings) -> bool:
+    return settings.grasp.master.enabled or settings.grasp.slave.enabled
+
+
 FACTORIES: dict[str, SessionFactory] = {
     # Not part of `--session all`: it exercises the service, it is not a teleoperation system.
     "demo": SessionFactory(
         create=_demo, enabled=lambda settings: False,
         help="Hunt-Crossley estimator demo on the five seed objects (no devices)",
+    ),
+    "guidance": SessionFactory(
+        create=_guidance, enabled=lambda settings: settings.guidance.enabled,
+        help="vision-guided arm teleoperation (seed 000)",
+    ),
+    "grasp": SessionFactory(
+        create=_grasp, enabled=_grasp_enabled,
+        help="stiffness-identifiable grasp teleoperation: Falcon master, BarrettHand slave, "
+        "UDP link (seed 001)",
     ),
 }

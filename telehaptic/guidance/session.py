@@ -1,0 +1,759 @@
+"""The guidance session: vision-guided arm teleoperation (seed 000), as the daemon runs it.
+
+Two loops, each measuring its own period, lateness, overruns and work time:
+
+- **camera loop** (the camera rate, 30 Hz): frame -> `ObjectTracker` -> `GuidanceController`
+  (walls built from where the arm really is: the arm pose ARCOS reports, inverted through
+  T_Joy^Arm) -> the two spring-wall conditions on the joystick. Zero force (all effects stopped)
+  when the target is lost, while the dead-man button is released, and in base-driving mode.
+- **arm loop** (every `arm_command_period_s`, 200 ms): the stick position -> a gripper-camera
+  target through T_Joy^Arm (position control: stick x moves the camera along image right; stick
+  y along image up while CENTERING, down the optical axis in the approach states) -> joint
+  angles by the arm's inverse kinematics (`PioneerArmKinematics.solve_camera_step`, optical
+  axis kept) -> ARM_POS over ARCOS. Each change of the stick-y meaning re-references the
+  mapping (target and stick position at the switch), so the arm does not jump. Holding the
+  base button drives the Pioneer instead (stick y forward/back, x turns), arm frozen.
+
+`safe_state()` stops every joystick effect, the base and the arm, and keeps them so until the
+next `start()`. Device errors (ARCOS link lost, HID gone, camera gone) make the session safe
+itself and report `status()["fault"]` with kind `device_lost`.
+
+With `sim=True` the session builds the emulated world in-process (`sim_world.SimWorld`: the
+ARCOS emulator on a pty, the SideWinder emulator behind UDP, the synthetic camera rendered from
+the emulated arm's true pose, a simulated operator) and its summary uses the scene's ground
+truth; on real devices the same figures come from the tracker.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from telehaptic.config import GuidanceSettings
+from telehaptic.guidance.controller import (
+    APPROACH_STATES,
+    ControllerConfig,
+    GuidanceController,
+    GuidanceOutput,
+    GuidancePipeline,
+    TaskState,
+)
+from telehaptic.guidance.law import DI_MAX, ApproachZones, CameraToJoystick, WallGains, to_condition
+from telehaptic.guidance.tracker import (
+    ColourModel,
+    ObjectTracker,
+    SalientSegmenter,
+    TrackerConfig,
+)
+
+__all__ = ["GuidanceSession", "LoopTimer", "SessionOptions", "intrinsics_from_settings"]
+
+
+@dataclass(frozen=True)
+class SessionOptions:
+    """Session parameters that are not (yet) `[guidance]` config keys."""
+
+    # T_Joy^Arm: camera travel per stick unit (full stick travel = 15 cm sideways, 40 cm along
+    # the optical axis), as in `telehaptic.sim.rig`.
+    metres_per_di_lateral: float = 1.5e-5
+    metres_per_di_approach: float = 4.0e-5
+    # The centre area. One servo tick of the Pioneer Arm (about 1.1 degrees) moves the camera
+    # 4-7 mm, i.e. 10-20 px at 15-25 cm: the controller's 5 px default is finer than the arm
+    # can place the camera, so the centre box is sized to the arm's resolution.
+    centred_enter_px: float = 12.0
+    centred_exit_px: float = 40.0
+    dead_band_px: float = 6.0
+    centred_frames: int = 5
+    approach: bool = True  # go on to approaching once centred (False: centering alone)
+    # The controller aims at the configured grasp zone shrunk by this much at each end: HOLD
+    # latches the arm where it entered the zone, and a servo tick moves the camera a few
+    # millimetres along its axis, so aiming at the very edge would stop it just outside.
+    zone_margin_m: float = 0.005
+    # Ready pose: the camera moved from the arm's home pose (looking down in front of the
+    # robot) by this much in the robot frame (x forward, y left, z up). Home has the arm
+    # nearly stretched out, where a centimetre takes tens of degrees of elbow; 4 cm back and
+    # 8 cm up keeps the elbow bent and every joint inside its limits over +-4 cm sideways
+    # and 12 cm of approach. (0, 0, 0): stay at home.
+    ready_offset_m: tuple[float, float, float] = (-0.04, 0.0, 0.08)
+    min_camera_height_m: float = 0.03  # never command the camera lower above the floor
+    # Each command moves the camera at most this speed times the command period: the servos
+    # all step at one tick per step delay, so a long move tilts the camera on the way (the
+    # joint with the most ticks to go arrives last) and the view would swing.
+    max_camera_speed_m_s: float = 0.08
+    assumed_view_distance_m: float = 0.15  # for servo rounding while no target is tracked
+    base_button: int = 2  # held: the stick drives the base (0: no base driving)
+    base_speed_m_s: float = 0.2  # at full stick
+    base_turn_rad_s: float = 0.5
+    base_dead_zone: float = 0.1  # of full stick travel
+    saturation_px: float = 1e5
+    # Done (the supervisor stops the session) once the approach has held this long; None:
+    # never (a real operator goes on). Default: only in --sim runs.
+    finish_after_hold_s: float | None = -1.0  # -1: 1 s with sim, None without
+    touch_distance_m: float = 0.03  # fingers reach this far ahead of the camera
+    arm_stale_s: float = 1.0  # no ARMpac for this long: the arm pose is unknown
+    overrun_storm: int = 30  # overruns within `overrun_window_s`: fault
+    overrun_window_s: float = 2.0
+    world: Any = None  # a SimWorldConfig for sim runs (None: defaults)
+
+
+def intrinsics_from_settings(settings: GuidanceSettings):
+    """Pinhole intrinsics from the configured resolution and horizontal field of view."""
+    from telehaptic.drivers.camera import PinholeIntrinsics
+
+    w, h = settings.camera_width_px, settings.camera_height_px
+    focal_px = (w / 2.0) / math.tan(math.radians(settings.camera_fov_deg) / 2.0)
+    return PinholeIntrinsics(width_px=w, height_px=h, fx_px=focal_px, fy_px=focal_px,
+                             cx_px=(w - 1) / 2.0, cy_px=(h - 1) / 2.0)
+
+
+class LoopTimer:
+    """Period, lateness, overruns and work time of one paced loop."""
+
+    def __init__(self, name: str, period_s: float, window: int = 300) -> None:
+        self.name, self.period_s = name, period_s
+        self.ticks = 0
+        self.overruns = 0
+        self.lateness_last_s = self.lateness_max_s = 0.0
+        self.work_last_s = self.work_max_s = 0.0
+        self.period_last_s = math.nan
+        self.last_tick_at = math.nan
+        self._works: deque[float] = deque(maxlen=window)
+        self._periods: deque[float] = deque(maxlen=window)
+        self._overrun_times: deque[float] = deque()
+
+    def record(self, started_at: float, due_at: float, work_s: float) -> None:
+        if not math.isnan(self.last_tick_at):
+            self.period_last_s = started_at - self.last_tick_at
+            self._periods.append(self.period_last_s)
+        self.last_tick_at = started_at
+        self.ticks += 1
+        self.lateness_last_s = max(0.0, started_at - due_at)
+        self.lateness_max_s = max(self.lateness_max_s, self.lateness_last_s)
+        self.work_last_s = work_s
+        self.work_max_s = max(self.work_max_s, work_s)
+        self._works.append(work_s)
+
+    def overrun(self, now: float) -> None:
+        self.overruns += 1
+        self._overrun_times.append(now)
+
+    def recent_overruns(self, now: float, window_s: float) -> int:
+        while self._overrun_times and self._overrun_times[0] < now - window_s:
+            self._overrun_times.popleft()
+        return len(self._overrun_times)
+
+    def to_dict(self) -> dict[str, Any]:
+        periods = np.asarray(self._periods) if self._periods else np.array([math.nan])
+        works = np.asarray(self._works) if self._works else np.array([math.nan])
+        mean_period = float(np.mean(periods))
+        return {
+            "period_s": self.period_s,
+            "rate_hz": 1.0 / mean_period if mean_period > 0 else None,
+            "period_last_s": _number(self.period_last_s),
+            "period_max_s": _number(float(np.max(periods))),
+            "lateness_last_s": self.lateness_last_s,
+            "lateness_max_s": self.lateness_max_s,
+            "overruns": self.overruns,
+            "work_last_s": self.work_last_s,
+            "work_mean_s": _number(float(np.mean(works))),
+            "work_p99_s": _number(float(np.percentile(works, 99))),
+            "work_max_s": self.work_max_s,
+            "ticks": self.ticks,
+        }
+
+
+def _number(value: float) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+@dataclass
+class _TaskRecord:
+    """What the summary reports: the shape `telehaptic run --json` promises."""
+
+    started_at: float = math.nan
+    centering_time_s: float = math.nan
+    centering_error_px: float = math.nan  # at completion
+    error_px: float = math.nan  # latest
+    distance_m: float = math.nan  # latest
+    estimated_distance_m: float = math.nan  # the tracker's, latest
+    min_distance_m: float = math.inf
+    touched: bool = False
+    holding_since: float = math.nan
+    approach_completed: bool = False
+    source: str = "tracker"
+    states_seen: list[str] = field(default_factory=list)
+
+
+class GuidanceSession:
+    """The Session protocol (`telehaptic.service.Session`) for seed 000's teleoperation."""
+
+    def __init__(self, settings: GuidanceSettings, *, sim: bool = False,
+                 options: SessionOptions | None = None, log: Any = None, recorder: Any = None,
+                 name: str = "guidance") -> None:
+        self.settings = settings
+        self.sim = sim
+        self.options = o = options or SessionOptions()
+        self.name = name
+        self.log = log
+        self.recorder = recorder
+        self.finish_after_hold_s = (1.0 if sim else None) if o.finish_after_hold_s == -1.0 \
+            else o.finish_after_hold_s
+        self.intrinsics = intrinsics_from_settings(settings)
+        self.camera_period_s = 1.0 / settings.camera_rate_hz
+        self.world = None  # SimWorld when sim
+        self.robot = None
+        self.joystick = None
+        self.camera = None
+        self.pipeline: GuidancePipeline | None = None
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._held = threading.Event()  # safe state: no output until start()
+        self._threads: list[threading.Thread] = []
+        self._error: BaseException | None = None
+        self._fault: dict[str, Any] | None = None
+        self.camera_timer = LoopTimer("camera", self.camera_period_s)
+        self.arm_timer = LoopTimer("arm", settings.arm_command_period_s)
+        self.latency_s: deque[float] = deque(maxlen=2000)  # frame in hand -> HID reports acked
+        self.tracker_s: deque[float] = deque(maxlen=2000)
+        # Frame read (V4L2 wait, or the synthetic camera's rendering): not the loop's work.
+        self.frame_read_s: deque[float] = deque(maxlen=2000)
+        self._record = _TaskRecord()
+        self._last_output: GuidanceOutput | None = None
+        self._forces_on = False
+        self._stick_di = (0.0, 0.0)
+        self._buttons: tuple[bool, ...] = (False,) * 8
+        self._mode = "idle"  # "lateral" | "approach" mapping of stick y; "base"; "released"
+        self._base_moving = False
+        self._arm_sent_ticks: tuple[int, ...] | None = None
+        self.commands_sent = 0
+        self._done = False
+
+    # ---- Session protocol ----------------------------------------------------------------------
+
+    def start(self) -> None:
+        self.stop()
+        self._stop.clear()
+        self._held.clear()
+        self._error = self._fault = None
+        self._done = False
+        self._record = _TaskRecord(source="truth" if self.sim else "tracker")
+        self.camera_timer = LoopTimer("camera", self.camera_period_s)
+        self.arm_timer = LoopTimer("arm", self.settings.arm_command_period_s)
+        for samples in (self.latency_s, self.tracker_s, self.frame_read_s):
+            samples.clear()
+        self.commands_sent = 0
+        try:
+            self._open_devices()
+            self._ready_arm()
+        except BaseException:
+            self._close_devices()
+            raise
+        self.pipeline = self._make_pipeline()
+        self._record.started_at = time.monotonic()
+        self._threads = [
+            threading.Thread(target=self._guard, args=(self._camera_loop,),
+                             name="guidance-camera", daemon=True),
+            threading.Thread(target=self._guard, args=(self._arm_loop,),
+                             name="guidance-arm", daemon=True),
+        ]
+        for thread in self._threads:
+            thread.start()
+        self._log("info", "guidance_started", robot=getattr(self.robot.transport, "url", "?"),
+                  joystick=getattr(self.joystick.transport, "url", "?"))
+
+    def stop(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            if thread is not threading.current_thread():
+                thread.join(5.0)
+        self._threads = []
+        if self.robot is not None or self.joystick is not None:
+            try:
+                self.safe_state()
+            except Exception as exc:  # closing below sends STOP / stop-all again
+                self._log("warning", "guidance_safe_state_failed", error=str(exc))
+        self._close_devices()
+
+    def safe_state(self) -> None:
+        """Zero joystick forces and stop effects, stop the base and the arm; stay so."""
+        self._held.set()
+        problems = []
+        joystick, robot = self.joystick, self.robot
+        if joystick is not None:
+            try:
+                joystick.zero_forces()
+                self._forces_on = False
+            except Exception as exc:
+                if not _gone(exc):
+                    problems.append(f"joystick: {exc}")
+        if robot is not None:
+            for what, action in (("base", robot.stop), ("arm", robot.arm.stop)):
+                try:
+                    action()
+                except Exception as exc:
+                    if not _gone(exc):
+                        problems.append(f"{what}: {exc}")
+            self._base_moving = False
+            self._arm_sent_ticks = None
+        if problems:
+            raise RuntimeError("guidance safe state incomplete: " + "; ".join(problems))
+
+    def healthy(self) -> bool:
+        if self._error is not None or self._fault is not None:
+            return False
+        if self._done:
+            return True
+        if not self._threads or not all(t.is_alive() for t in self._threads):
+            return False
+        now = time.monotonic()
+        for timer in (self.camera_timer, self.arm_timer):
+            if math.isnan(timer.last_tick_at):
+                if now - self._record.started_at > 3 * timer.period_s + 2.0:
+                    return False
+            elif now - timer.last_tick_at > 3 * timer.period_s + timer.work_max_s + 0.5:
+                return False
+        return True
+
+    def status(self) -> dict[str, Any]:
+        with self._lock:
+            out = self._last_output
+            state = out.state.value if out is not None else "starting"
+            if self._held.is_set() and not self._done:
+                state = "safe"
+            summary = self.summary()
+            c, a = summary["centering"], summary["approaching"]
+            loops = {"camera": self.camera_timer.to_dict(), "arm": self.arm_timer.to_dict()}
+            status: dict[str, Any] = {
+                "state": "complete" if self._done else state,
+                "task_state": out.state.value if out is not None else "idle",
+                "mode": self._mode,
+                **summary,
+                "loops": loops,
+                "latency": self.latency_summary(),
+                "devices": {
+                    "robot": "emulated (pty)" if self.sim else self.settings.robot_url,
+                    "joystick": "emulated (udp)" if self.sim else self.settings.joystick_url,
+                    "camera": "synthetic" if self.sim else self.settings.camera_device,
+                },
+                "arm_commands": self.commands_sent,
+                "done": self._done,
+            }
+            err = c["final_error_px"]
+            dist = a["final_distance_m"]
+            cam = loops["camera"]
+            status["summary"] = (
+                f"{status['state']} ({self._mode}), error "
+                f"{'-' if err is None else f'{err:.1f}'} px, distance "
+                f"{'-' if dist is None else f'{dist * 100:.1f}'} cm, centred "
+                f"{'yes' if c['completed'] else 'no'}, approach "
+                f"{'held' if a['completed'] else 'no'}, touched "
+                f"{'yes' if a['touched'] else 'no'}; camera "
+                f"{cam['rate_hz'] or 0:.1f} Hz, late max {cam['lateness_max_s'] * 1e3:.1f} ms, "
+                f"overruns {cam['overruns']}"
+            )
+            if self._fault is not None:
+                status["fault"] = dict(self._fault)
+            elif self._error is not None:
+                status["fault"] = {"kind": "exception", "recoverable": True,
+                                   "detail": f"{type(self._error).__name__}: {self._error}"}
+            return status
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    def summary(self) -> dict[str, dict[str, Any]]:
+        """`{"centering": {completed, time_s, final_error_px}, "approaching": {completed,
+        touched, final_distance_m}}` (+ a few extra keys); ground truth in sim runs."""
+        r = self._record
+        if self.world is not None:
+            r.touched = r.touched or self.world.touched
+            r.min_distance_m = min(r.min_distance_m, self.world.min_distance_m)
+        return {
+            "centering": {
+                "completed": not math.isnan(r.centering_time_s),
+                "time_s": _number(r.centering_time_s),
+                "final_error_px": _number(r.error_px),
+                "error_at_completion_px": _number(r.centering_error_px),
+            },
+            "approaching": {
+                "completed": r.approach_completed,
+                "touched": bool(r.touched),
+                "final_distance_m": _number(r.distance_m),
+                "min_distance_m": _number(r.min_distance_m),
+                "estimated_distance_m": _number(r.estimated_distance_m),
+                "source": r.source,
+            },
+        }
+
+    def latency_summary(self) -> dict[str, Any]:
+        def stats(values: deque[float]) -> dict[str, float | None]:
+            if not values:
+                return {"p50_s": None, "p99_s": None}
+            a = np.asarray(values)
+            return {"p50_s": float(np.percentile(a, 50)), "p99_s": float(np.percentile(a, 99))}
+
+        return {"frame_to_hid": stats(self.latency_s), "tracker": stats(self.tracker_s),
+                "frame_read": stats(self.frame_read_s)}
+
+    # ---- devices -------------------------------------------------------------------------------
+
+    def _open_devices(self) -> None:
+        from telehaptic.drivers import arcos, sidewinder
+
+        s = self.settings
+        if self.sim:
+            from telehaptic.guidance.sim_world import SimWorld, SimWorldConfig
+
+            world_config = self.options.world or SimWorldConfig(
+                target_width_m=s.target_size_m, ready_offset_m=self.options.ready_offset_m,
+                touch_distance_m=self.options.touch_distance_m)
+            self.world = SimWorld(self.intrinsics, s.camera_rate_hz, world_config).start()
+            robot_url, joystick_url = self.world.robot_url, self.world.joystick_url
+            self.camera = self.world.camera
+            self._camera_paces = False  # a synthetic camera delivers at once: we pace
+        else:
+            from telehaptic.drivers.camera import OpenCVCamera
+
+            robot_url, joystick_url = s.robot_url, s.joystick_url
+            self._camera_paces = True  # read() blocks until the next frame
+        self.robot = arcos.connect(robot_url, on_fault=self._device_fault)
+        self.joystick = sidewinder.open(joystick_url)
+        if self.camera is None:
+            self.camera = OpenCVCamera(s.camera_device, s.camera_width_px, s.camera_height_px,
+                                       s.camera_rate_hz)
+
+    def _close_devices(self) -> None:
+        for name in ("joystick", "robot", "camera"):
+            device = getattr(self, name)
+            if device is not None:
+                try:
+                    device.close()
+                except Exception as exc:
+                    self._log("warning", "guidance_close_failed", device=name, error=str(exc))
+                setattr(self, name, None)
+        if self.world is not None:
+            self.world.close()
+            self.world = None
+
+    def _ready_arm(self) -> None:
+        arm = self.robot.arm
+        arm.start()
+        self.kinematics = arm.kinematics
+        joints = arm.joint_positions_rad()[:5]
+        offset = np.asarray(self.options.ready_offset_m, dtype=float)
+        if np.any(offset != 0):
+            _, rotation = self.kinematics.forward(joints)
+            arm.move_camera(*(rotation.T @ offset))  # robot frame -> camera frame step
+            arm.wait_until_still(15.0)
+            joints = arm.joint_positions_rad()[:5]
+        position, rotation = self.kinematics.forward(joints)
+        with self._lock:
+            self._q_command = np.asarray(joints, dtype=float)
+            self._target_m = position.copy()
+            self._reference_m = position.copy()
+            self._rotation_ref = rotation.copy()  # T_Joy^Arm axes: the ready pose's image axes
+            self._stick_ref = np.zeros(2)
+            self._approach_mode = False
+            self._arm_sent_ticks = tuple(arm.joint_ticks[:5])
+
+    def _make_pipeline(self) -> GuidancePipeline:
+        s, o = self.settings, self.options
+        if s.target_tracker == "colour":
+            segmenter: ColourModel | SalientSegmenter = ColourModel(
+                hue_centre=s.target_hue, hue_half_width=s.target_hue_half_width,
+                saturation_min=100, value_min=50)
+        else:
+            segmenter = SalientSegmenter()
+        tracker = ObjectTracker(self.intrinsics, TrackerConfig(s.target_size_m), segmenter)
+        transform = CameraToJoystick.from_arm_geometry(
+            self.intrinsics.focal_px, (o.metres_per_di_lateral, o.metres_per_di_lateral))
+        config = ControllerConfig(
+            centre_px=self.intrinsics.centre_px, transform=transform,
+            gains=WallGains(k_high=s.k_high_di, k_low=s.k_low_di, saturation=s.saturation_di,
+                            dead_band=s.dead_band_di),
+            zones=ApproachZones(grasp_near_m=s.grasp_near_m + o.zone_margin_m,
+                                grasp_far_m=s.grasp_far_m - o.zone_margin_m,
+                                alpha_min=s.alpha_min, beta_min=s.beta_min),
+            sigma=s.sigma, centred_enter_px=o.centred_enter_px, dead_band_px=o.dead_band_px,
+            centred_exit_px=o.centred_exit_px, centred_frames=o.centred_frames,
+            approach=o.approach)
+        self.controller_config = config
+        return GuidancePipeline(tracker, GuidanceController(config))
+
+    # ---- loops ---------------------------------------------------------------------------------
+
+    def _guard(self, loop) -> None:
+        try:
+            loop()
+        except BaseException as exc:
+            if self._stop.is_set() and _gone(exc):
+                return  # closing under a running loop
+            self._error = exc
+            if _gone(exc):
+                self._fault = {"kind": "device_lost", "recoverable": True,
+                               "detail": f"{type(exc).__name__}: {exc}"}
+            self._log("error", "guidance_loop_failed", loop=loop.__name__,
+                      error=f"{type(exc).__name__}: {exc}")
+            with contextlib.suppress(Exception):  # reported by status(); the supervisor retries
+                self.safe_state()
+
+    def _device_fault(self, error: BaseException) -> None:
+        """ARCOS reader thread: link lost or checksum storm."""
+        self._fault = {"kind": "device_lost", "recoverable": True,
+                       "detail": f"robot: {type(error).__name__}: {error}"}
+
+    def _paced(self, period_s: float, timer: LoopTimer, body, self_paced: bool = False) -> None:
+        due = time.monotonic()
+        while not self._stop.is_set():
+            started = time.monotonic()
+            waited_s = body() or 0.0  # time spent waiting on a device (a frame), not working
+            finished = time.monotonic()
+            timer.record(started, due, finished - started - waited_s)
+            if self_paced:  # the device's own blocking read sets the pace
+                due = finished
+                continue
+            due += period_s
+            if finished > due:  # the work outran its period: skip, do not queue ticks
+                timer.overrun(finished)
+                due = finished
+                storm = timer.recent_overruns(finished, self.options.overrun_window_s)
+                if storm >= self.options.overrun_storm and self._fault is None:
+                    self._fault = {"kind": "overrun_storm", "recoverable": True,
+                                   "detail": f"{timer.name} loop: {storm} overruns in "
+                                   f"{self.options.overrun_window_s:g} s"}
+            self._stop.wait(max(0.0, due - time.monotonic()))
+
+    def _camera_loop(self) -> None:
+        self._paced(self.camera_period_s, self.camera_timer, self._camera_tick,
+                    self_paced=self._camera_paces)
+
+    def _arm_loop(self) -> None:
+        self._paced(self.settings.arm_command_period_s, self.arm_timer, self._arm_tick)
+
+    def _camera_tick(self) -> float:
+        read_from = time.perf_counter()
+        frame = self.camera.read()
+        frame_at = time.perf_counter()
+        self.frame_read_s.append(frame_at - read_from)
+        state = self.joystick.read_state(timeout_s=1.0)
+        stick = (state.x * DI_MAX, state.y * DI_MAX)
+        arm_di = self._arm_di()
+        t0 = time.perf_counter()
+        observation = self.pipeline.tracker.update(frame.image)
+        self.tracker_s.append(time.perf_counter() - t0)
+        out = self.pipeline.controller.step(observation, stick, arm_di)
+        buttons = tuple(state.buttons)
+        with self._lock:
+            self._stick_di = stick
+            self._buttons = buttons
+            self._last_output = out
+            self._update_mapping(out, stick)
+            self._update_record(out)
+        if self._held.is_set():
+            return frame_at - read_from
+        push = not out.lost and self._mode in ("lateral", "approach")
+        if push:
+            self.joystick.set_spring_walls(to_condition(out.x_wall), to_condition(out.y_wall))
+            self._forces_on = True
+            self.latency_s.append(time.perf_counter() - frame_at)
+        elif self._forces_on:
+            self.joystick.zero_forces()
+            self._forces_on = False
+            self.latency_s.append(time.perf_counter() - frame_at)
+        return frame_at - read_from
+
+    def _button(self, number: int) -> bool:
+        return 1 <= number <= len(self._buttons) and self._buttons[number - 1]
+
+    def _update_mapping(self, out: GuidanceOutput, stick: tuple[float, float]) -> None:
+        """Mode of the stick (under the lock): base driving, released dead-man, or the arm with
+        stick y in the image plane (lateral) or along the optical axis (approach)."""
+        o, s = self.options, self.settings
+        if o.base_button and self._button(o.base_button):
+            mode = "base"
+        elif s.deadman_button and not self._button(s.deadman_button):
+            mode = "released"
+        else:
+            mode = "approach" if out.state in APPROACH_STATES else "lateral"
+        if mode != self._mode:
+            # Re-reference: the stick's current position now means the current arm target.
+            self._reference_m = self._target_m.copy()
+            self._stick_ref = np.asarray(stick, dtype=float)
+            self._approach_mode = mode == "approach"
+            self._mode = mode
+
+    def _update_record(self, out: GuidanceOutput) -> None:
+        r = self._record
+        now = time.monotonic()
+        if not r.states_seen or r.states_seen[-1] != out.state.value:
+            r.states_seen.append(out.state.value)
+        r.estimated_distance_m = out.distance_m if out.distance_m is not None else math.nan
+        if self.world is not None:
+            truth = self.world.truth()
+            r.error_px = self.world.centre_error_px(truth)
+            r.distance_m = truth.depth_m
+            in_zone = self.settings.grasp_near_m <= truth.depth_m <= self.settings.grasp_far_m
+        else:
+            r.error_px = math.hypot(*out.error_px) if not out.lost else math.nan
+            r.distance_m = out.distance_m if out.distance_m is not None else math.nan
+            if math.isfinite(r.distance_m):
+                r.min_distance_m = min(r.min_distance_m, r.distance_m)
+                r.touched = r.touched or r.distance_m < self.options.touch_distance_m
+            in_zone = out.distance_m is not None and (
+                self.settings.grasp_near_m <= out.distance_m <= self.settings.grasp_far_m)
+        if out.state in APPROACH_STATES and math.isnan(r.centering_time_s):
+            r.centering_time_s = now - r.started_at
+            r.centering_error_px = r.error_px
+        if out.state is TaskState.HOLD and in_zone:
+            if math.isnan(r.holding_since):
+                r.holding_since = now
+            r.approach_completed = True
+            if (self.finish_after_hold_s is not None
+                    and now - r.holding_since >= self.finish_after_hold_s):
+                self._done = True
+        else:
+            r.holding_since = math.nan
+            if not self._done:
+                r.approach_completed = False
+
+    # ---- arm -----------------------------------------------------------------------------------
+
+    def _arm_di(self) -> tuple[float, float] | None:
+        """Where the arm is, as the stick position that commands it (T_Joy^Arm inverted on the
+        pose ARCOS reports); None if the arm status is unknown."""
+        arm = self.robot.arm
+        try:
+            joints = arm.joint_positions_rad()[:5]
+        except Exception:
+            return None
+        position, _ = self.kinematics.forward(joints)
+        o = self.options
+        with self._lock:
+            local = self._rotation_ref.T @ (position - self._reference_m)
+            x = self._stick_ref[0] + local[0] / o.metres_per_di_lateral
+            if self._approach_mode:
+                y = self._stick_ref[1] + local[2] / o.metres_per_di_approach
+            else:
+                y = self._stick_ref[1] - local[1] / o.metres_per_di_lateral
+        return (float(x), float(y))
+
+    def _arm_tick(self) -> None:
+        if self._held.is_set():
+            return
+        o = self.options
+        with self._lock:
+            mode, stick = self._mode, np.asarray(self._stick_di, dtype=float)
+            if mode in ("lateral", "approach"):
+                d = stick - self._stick_ref
+                if mode == "approach":  # stick +y: forward, down the optical axis
+                    local = np.array([o.metres_per_di_lateral * d[0], 0.0,
+                                      o.metres_per_di_approach * d[1]])
+                else:  # stick +x: image right; stick +y: image up
+                    local = np.array([o.metres_per_di_lateral * d[0],
+                                      -o.metres_per_di_lateral * d[1], 0.0])
+                target = self._reference_m + self._rotation_ref @ local
+                target[2] = max(target[2], o.min_camera_height_m)
+                self._target_m = target
+                q_from = self._q_command.copy()
+        if mode == "base":
+            self._drive_base(stick)
+            return
+        if self._base_moving:
+            self.robot.stop()
+            self._base_moving = False
+        if mode not in ("lateral", "approach"):
+            return  # dead-man released: the arm holds where it is
+        p_from, r_from = self.kinematics.forward(q_from)
+        move = target - p_from
+        longest = o.max_camera_speed_m_s * self.settings.arm_command_period_s
+        length = float(np.linalg.norm(move))
+        if length > longest:
+            move *= longest / length
+        step = r_from.T @ move
+        result = self.kinematics.solve_camera_step(q_from, *step)
+        q = np.asarray(result.joints_rad[:5], dtype=float)
+        with self._lock:
+            self._q_command = q.copy()
+            out = self._last_output
+        view_m = (out.distance_m if out is not None and out.distance_m is not None
+                  else o.assumed_view_distance_m)
+        arm = self.robot.arm
+        ticks, degrees = best_servo_ticks(self.kinematics, q, arm.info.joints, view_m)
+        if ticks != self._arm_sent_ticks:
+            arm.set_joint_positions_deg(degrees)
+            self._arm_sent_ticks = ticks
+            self.commands_sent += 1
+
+    def _drive_base(self, stick: np.ndarray) -> None:
+        o = self.options
+        x, y = stick / DI_MAX
+
+        def shaped(v: float) -> float:
+            return 0.0 if abs(v) < o.base_dead_zone else v
+
+        # Stick y positive is toward the user: backwards. Stick right turns right (clockwise).
+        v, w = -shaped(y) * o.base_speed_m_s, -shaped(x) * o.base_turn_rad_s
+        self.robot.set_velocity(v, w)
+        self._base_moving = v != 0.0 or w != 0.0
+
+    # ---- misc ----------------------------------------------------------------------------------
+
+    def _log(self, level: str, event: str, **fields: Any) -> None:
+        if self.log is not None:
+            self.log.log(level, event, session=self.name, **fields)
+
+
+def best_servo_ticks(kinematics, joints_rad: np.ndarray, joint_info,
+                     view_distance_m: float) -> tuple[tuple[int, ...], list[float]]:
+    """The servo ticks (each joint rounded down or up) whose camera pose sees best what the
+    continuous solution `joints_rad` would see.
+
+    One tick is about 1.1 degrees, a few millimetres at the camera; rounding every joint on
+    its own can add those errors up. Of the 32 floor/ceil combinations this keeps the one that
+    puts the point `view_distance_m` ahead on the wanted optical axis (the target) nearest to
+    the image centre, with the error along the axis weighted lightly. Returns the ticks and
+    the degrees that encode exactly them.
+    """
+    from itertools import product
+
+    from telehaptic.drivers.arcos import ticks_to_degrees
+
+    p_want, r_want = kinematics.forward(joints_rad)
+    seen = p_want + view_distance_m * r_want[:, 2]
+    options = []
+    for j, (angle, info) in enumerate(zip(joints_rad, joint_info[:5], strict=True), 1):
+        sign = -1.0 if j <= 3 else 1.0
+        exact = info.center_ticks + sign * info.ticks_per_90_deg * math.degrees(angle) / 90.0
+        low, high = math.floor(exact), math.ceil(exact)
+        candidates = {min(max(t, info.min_ticks), info.max_ticks) for t in (low, high)}
+        options.append(sorted(candidates))
+    best: tuple[float, tuple[int, ...]] | None = None
+    for ticks in product(*options):
+        degrees = [ticks_to_degrees(j, t, info)
+                   for j, (t, info) in enumerate(zip(ticks, joint_info[:5], strict=True), 1)]
+        p, r = kinematics.forward(np.radians(degrees))
+        local = r.T @ (seen - p)
+        cost = math.hypot(local[0], local[1]) + 0.2 * abs(local[2] - view_distance_m)
+        if best is None or cost < best[0]:
+            best = (cost, tuple(ticks))
+    assert best is not None
+    ticks = best[1]
+    return ticks, [ticks_to_degrees(j, t, info)
+                   for j, (t, info) in enumerate(zip(ticks, joint_info[:5], strict=True), 1)]
+
+
+def _gone(exc: BaseException) -> bool:
+    """A device that went away (it pushes and moves nothing any more)."""
+    from telehaptic.drivers.arcos import ArcosLinkError
+    from telehaptic.drivers.camera import CameraError
+    from telehaptic.drivers.hid.transport import HidClosedError
+
+    return isinstance(exc, (ArcosLinkError, HidClosedError, CameraError, ConnectionError))

@@ -1,0 +1,212 @@
+"""The emulated world of the guidance session (`telehaptic run --sim --session guidance`).
+
+Everything the session talks to is reached over a real transport, exactly as on the robot:
+
+- the Pioneer 3-AT with its arm: `arcos.Emulator`, served on a pty (or TCP on loopback);
+- the SideWinder FF2: `SidewinderEmulator` in real time behind `UdpHidServer`
+  (`hid+udp://127.0.0.1:PORT`);
+- the gripper camera: a `SyntheticCamera` that renders the `telehaptic.sim.Scene` from the
+  emulated arm's *true* camera pose: arm forward kinematics on the emulator's servo angles,
+  placed by the emulator's true robot pose (so base driving moves the view too);
+- the operator: a `SimulatedOperator` whose hand holds the emulated stick. Every few
+  milliseconds it feels the force the emulated motors render (scaled to DirectInput full
+  force), moves, and the emulated hand follows it with a stiff grip.
+
+World frame: the scene's (table top, here the floor the robot stands on, is z = 0). The robot
+starts at `robot_start` so that its gripper camera looks down on the table near the origin.
+Ground truth for the session's summary (`truth()`, `min_distance_m`, `touched`) comes from the
+scene geometry, never from the tracker.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from telehaptic.drivers import arcos
+from telehaptic.drivers.camera import PinholeIntrinsics, SyntheticCamera
+from telehaptic.drivers.hid.udp import UdpHidServer
+from telehaptic.drivers.sidewinder import EmulatedHand, SidewinderEmulator
+from telehaptic.guidance.law import DI_MAX
+from telehaptic.sim.operator import OperatorConfig, SimulatedOperator
+from telehaptic.sim.scene import Box, CameraPose, Scene, TruthView
+
+__all__ = ["SimWorld", "SimWorldConfig"]
+
+RED_BGR = (30, 40, 200)  # hue ~178 in OpenCV units: the default [guidance] target_hue 0 +- 10
+
+
+@dataclass(frozen=True)
+class SimWorldConfig:
+    target_width_m: float = 0.05
+    target_colour_bgr: tuple[int, int, int] = RED_BGR
+    # Where the target stands, relative to the point under the camera at the ready pose.
+    target_offset_m: tuple[float, float] = (0.03, -0.025)
+    clutter: bool = True
+    robot_start: tuple[float, float, float] = (-0.5, 0.0, 0.0)  # x_m, y_m, theta_rad
+    arcos_transport: str = "pty"  # "pty" (9600 baud, line time emulated) or "tcp"
+    # Fast arm power-up for demos and tests (the real arm needs about 2 s to settle).
+    arm_timing: arcos.EmulatorTiming = field(default_factory=lambda: arcos.EmulatorTiming(
+        arm_power_settle_s=0.3, arm_init_s=0.2, arm_check_s=0.05))
+    # The session's ready pose (home + this offset, robot frame): the target is placed for it.
+    ready_offset_m: tuple[float, float, float] = (-0.04, 0.0, 0.08)
+    operator: OperatorConfig = field(default_factory=OperatorConfig)
+    hand_stiffness_n_per_m: float = 5000.0  # a firm grip: the stick goes where the hand goes
+    hand_damping_n_s_per_m: float = 30.0
+    operator_step_s: float = 0.005
+    touch_distance_m: float = 0.03  # the gripper's fingers reach this far ahead of the camera
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        if self.arcos_transport not in ("pty", "tcp"):
+            raise ValueError(f"arcos_transport must be 'pty' or 'tcp', got "
+                             f"{self.arcos_transport!r}")
+        if not self.target_width_m > 0:
+            raise ValueError(f"target width must be positive, got {self.target_width_m}")
+        if not self.operator_step_s > 0:
+            raise ValueError(f"operator step must be positive, got {self.operator_step_s}")
+
+
+class SimWorld:
+    """Builds and runs the emulated devices; `close()` tears everything down."""
+
+    def __init__(self, intrinsics: PinholeIntrinsics, rate_hz: float = 30.0,
+                 config: SimWorldConfig | None = None) -> None:
+        self.config = c = config or SimWorldConfig()
+        self.intrinsics = intrinsics
+        # The physical arm geometry: the driver's model with its default offsets.
+        self.kinematics = arcos.PioneerArmKinematics()
+        self.robot = arcos.Emulator(timing=c.arm_timing)
+        self.robot.set_pose(*c.robot_start)
+        ground = self._ready_ground_point()
+        target_xy = (ground[0] + c.target_offset_m[0], ground[1] + c.target_offset_m[1])
+        width = c.target_width_m
+        clutter = [Box((ground[0] - 0.09, ground[1] + 0.07), (0.02, 0.02, 0.02), (200, 120, 40)),
+                   Box((ground[0] + 0.12, ground[1] + 0.08), (0.03, 0.02, 0.015),
+                       (60, 160, 60))] if c.clutter else []
+        self.scene = Scene(intrinsics, Box(target_xy, (width, width, width),
+                                           c.target_colour_bgr),
+                           clutter=clutter, seed=c.seed)
+        self._scene_lock = threading.Lock()  # the renderer's RNG is not thread-safe
+        self.joystick_device = SidewinderEmulator(hand=EmulatedHand(
+            damping_n_s_per_m=c.hand_damping_n_s_per_m))
+        self.operator = SimulatedOperator(c.operator)
+        self.camera = SyntheticCamera(self._render, intrinsics.width_px, intrinsics.height_px,
+                                      rate_hz)
+        self.min_distance_m = math.inf
+        self.touched = False
+        self._hid_server: UdpHidServer | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.robot_url = ""
+        self.joystick_url = ""
+
+    def _ready_ground_point(self) -> tuple[float, float]:
+        home = [self.robot.arm.joints[j].home for j in range(5)]
+        info = [arcos.codec.ArmJointInfo(j.speed_ms, j.home, j.minimum, j.center, j.maximum,
+                                         j.ticks_per_90) for j in self.robot.arm.joints[:5]]
+        q = [math.radians(arcos.ticks_to_degrees(n, t, i))
+             for n, (t, i) in enumerate(zip(home, info, strict=True), 1)]
+        _, rotation = self.kinematics.forward(q)
+        q = self.kinematics.camera_step(q, *(rotation.T @ np.asarray(self.config.ready_offset_m)))
+        position, _ = self._to_world(*self.kinematics.forward(q))
+        return float(position[0]), float(position[1])
+
+    # ---- lifetime ------------------------------------------------------------------------------
+
+    def start(self) -> SimWorld:
+        c = self.config
+        self.robot_url = (self.robot.serve_pty() if c.arcos_transport == "pty"
+                          else self.robot.serve_tcp("127.0.0.1", 0))
+        self.joystick_device.start()
+        self._hid_server = UdpHidServer(self.joystick_device, "127.0.0.1", 0).start()
+        self.joystick_url = self._hid_server.url
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._operate, name="sim-operator", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+            self._thread = None
+        if self._hid_server is not None:
+            self._hid_server.close()
+            self._hid_server = None
+        self.joystick_device.stop()
+        self.robot.close()
+        self.camera.close()
+
+    def __enter__(self) -> SimWorld:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- truth ---------------------------------------------------------------------------------
+
+    def _to_world(self, position: np.ndarray, rotation: np.ndarray,
+                  pose: tuple[float, float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        x, y, theta = pose if pose is not None else self.robot.true_pose()
+        c, s = math.cos(theta), math.sin(theta)
+        yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return yaw @ position + np.array([x, y, 0.0]), yaw @ rotation
+
+    def camera_pose(self) -> CameraPose:
+        """The gripper camera's true pose: arm FK on the emulator's servo angles, robot pose."""
+        position, rotation = self._to_world(
+            *self.kinematics.forward(self.robot.arm_joint_angles_rad()[:5]))
+        return CameraPose(position, rotation)
+
+    def truth(self) -> TruthView:
+        with self._scene_lock:
+            return self.scene.truth(self.camera_pose())
+
+    def centre_error_px(self, truth: TruthView | None = None) -> float:
+        truth = truth or self.truth()
+        cx, cy = self.intrinsics.centre_px
+        return math.hypot(truth.centre_px[0] - cx, truth.centre_px[1] - cy)
+
+    def _render(self) -> np.ndarray:
+        pose = self.camera_pose()
+        with self._scene_lock:
+            return self.scene.render(pose)
+
+    def move_target(self, dx_m: float, dy_m: float) -> None:
+        """Displace the target on the table (e.g. out of view: the tracker must lose it)."""
+        with self._scene_lock:
+            t = self.scene.target
+            self.scene.target = Box((t.centre_xy_m[0] + dx_m, t.centre_xy_m[1] + dy_m),
+                                    t.size_m, t.colour_bgr, t.yaw_rad)
+
+    # ---- the operator --------------------------------------------------------------------------
+
+    def _operate(self) -> None:
+        c = self.config
+        stick = self.joystick_device.stick
+        next_at = time.monotonic()
+        step = 0
+        while not self._stop.is_set():
+            fx_n, fy_n = self.joystick_device.rendered_force_n
+            # The operator model takes DirectInput units: full motor force = 10000.
+            force_di = (fx_n / stick.max_force_n * DI_MAX, fy_n / stick.max_force_n * DI_MAX)
+            position = self.operator.step_force(force_di, c.operator_step_s)
+            self.joystick_device.hand.hold_at(float(position[0]) / DI_MAX,
+                                              float(position[1]) / DI_MAX,
+                                              stiffness_n_per_m=c.hand_stiffness_n_per_m)
+            step += 1
+            if step % 4 == 0:  # ground truth of the gripper's distance, every 20 ms
+                truth = self.truth()
+                if truth.depth_m > 0:
+                    self.min_distance_m = min(self.min_distance_m, truth.depth_m)
+                    self.touched = self.touched or truth.depth_m < c.touch_distance_m
+            next_at += c.operator_step_s
+            delay = next_at - time.monotonic()
+            if delay < -0.1:  # after a stall, do not replay a backlog of steps
+                next_at = time.monotonic()
+            self._stop.wait(max(delay, 0.0))
