@@ -95,3 +95,8 @@ __all__ += [
     "link_clock_ns",
     "sha256",
 ]
+
+# The master end of the grasp link as a Falcon loop hook (grasp_master_link.hpp).
+from telehaptic._core import FalconTickHook, GraspMasterLink  # noqa: E402
+
+__all__ += ["FalconTickHook", "GraspMasterLink"]

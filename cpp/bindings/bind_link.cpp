@@ -24,6 +24,7 @@
 
 #include "telehaptic/hmac_sha256.hpp"
 #include "telehaptic/link.hpp"
+#include "bind_link_common.hpp"
 
 namespace py = pybind11;
 
@@ -388,6 +389,8 @@ py::dict codec_benchmark(std::int64_t iterations) {
 }
 
 }  // namespace
+
+py::dict link_stats_dict(const link::LinkStats& stats) { return stats_dict(stats); }
 
 void bind_link(py::module_& m) {
   m.attr("LINK_VERSION") = kVersion;

@@ -8,6 +8,7 @@ void bind_hunt_crossley(py::module_& m);
 void bind_rt_loop(py::module_& m);
 void bind_falcon(py::module_& m);
 void bind_link(py::module_& m);
+void bind_grasp(py::module_& m);
 }  // namespace telehaptic::bindings
 
 PYBIND11_MODULE(_core, m) {
@@ -16,4 +17,5 @@ PYBIND11_MODULE(_core, m) {
   telehaptic::bindings::bind_rt_loop(m);
   telehaptic::bindings::bind_falcon(m);
   telehaptic::bindings::bind_link(m);
+  telehaptic::bindings::bind_grasp(m);
 }

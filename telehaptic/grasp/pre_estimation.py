@@ -60,7 +60,7 @@ class PreEstimationSettings:
     touch_velocity_rad_s: float = 0.002  # slow second touch: fixes the contact angle to ~2 um
     contact_force_n: float = 0.05
     light_force_n: float = 2.0  # "contact the object slightly"
-    press_force_rates_n_s: tuple[float, ...] = (3.0, 8.0, 3.0, 8.0)
+    press_force_rates_n_s: tuple[float, ...] = (4.0, 10.0, 4.0, 10.0)
     press_velocity_range_rad_s: tuple[float, float] = (0.00075, 0.09)
     retreat_rad: float = 0.15  # how far to open after the last press
     max_cycles: int = 6000  # give up (and report) after this many cycles

@@ -1,0 +1,291 @@
+"""The slave side of the grasp teleoperation (seed 001): a BarrettHand in RealTime mode.
+
+One RealTime cycle at a time, at the highest rate the serial line allows:
+- poll the link (newest master command);
+- pre-estimating: the pre-contact of `pre_estimation.PreEstimator` (seed figure 2) gives each
+  finger's Hunt-Crossley k, lambda, n and the object's k_p (eq. 4), which the slave sends to the
+  master; the master applies it to its eq. 5 mapping;
+- grasping: velocity control toward the commanded finger positions. The master's eq. 5 sums
+  (k_p * sum dP_z per selected finger, k_p * sum dP_x for the spread) arrive in
+  `target_rad`; pushing the Falcon grip forward (-z) closes the fingers, so the target is
+  P(0) - (sum - sum at the start of the grasp);
+- link lost (no valid command for the link timeout) or the master's dead-man released: the hand
+  is stopped (zero velocities) and holds until commands return;
+- every cycle: feedback to the master (positions, per-finger force eq. 6, averaged force eq. 7,
+  the estimates, k_p, phase, flags).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from telehaptic.grasp.pre_estimation import (
+    PreEstimationResult,
+    PreEstimationSettings,
+    PreEstimator,
+    fine_velocity_config,
+)
+
+__all__ = ["GraspRecord", "GraspSlave", "SlavePhase"]
+
+FINGERS = (1, 2, 3)
+SPREAD = 4
+
+
+class SlavePhase(enum.IntEnum):
+    """The link's phase byte (link.hpp EstimatorPhase)."""
+
+    IDLE = 0
+    PRE_ESTIMATING = 1
+    GRASPING = 2
+    STOPPED = 3
+
+
+@dataclass
+class GraspRecord:
+    """One object: its pre-estimation and what its grasp did."""
+
+    object_name: str | None
+    estimate: PreEstimationResult | None = None
+    start_positions_rad: dict[int, float] = field(default_factory=dict)
+    peak_closing_speed_rad_s: float = 0.0  # fastest measured finger closing speed
+    peak_command_rad_s: float = 0.0  # largest commanded closing velocity
+    peak_force_n: float = 0.0
+    stops: int = 0  # times the hand was stopped (link loss or dead-man released)
+    cycles: int = 0
+
+
+class GraspSlave:
+    """Runs the hand; `run()` blocks (call it in a thread), `request_stop()` ends it.
+
+    `endpoint` is a `telehaptic.core.LinkEndpoint` with role "slave". `clock` gives the time of
+    each pre-contact sample: by default the feedback's own time; an emulator that advances its
+    physics by a fixed step per cycle passes its simulated clock. `pace_s` paces the grasp
+    cycles to the wall clock (an emulator without a real-time clock needs it so that the hand
+    moves at the operator's speed; a real hand is paced by its serial line).
+    """
+
+    def __init__(
+        self,
+        hand,
+        endpoint,
+        *,
+        settings: PreEstimationSettings | None = None,
+        controller_gain_per_s: float = 8.0,
+        max_velocity_rad_s: float = 1.0,
+        clock: Callable[[object, int], float] | None = None,  # (feedback, cycle) -> s
+        pace_s: float | None = None,
+        on_cycle: Callable[[GraspSlave], None] | None = None,
+    ) -> None:
+        from telehaptic.drivers.barretthand import VelocityController
+
+        self.hand = hand
+        self.endpoint = endpoint
+        self.settings = settings or PreEstimationSettings()
+        self.controller = VelocityController(gain_per_s=controller_gain_per_s,
+                                             max_velocity_rad_s=max_velocity_rad_s)
+        self.clock = clock or (lambda feedback, cycle: feedback.time_s)
+        self.pace_s = pace_s
+        self.on_cycle = on_cycle
+        self.phase = SlavePhase.IDLE
+        self.records: list[GraspRecord] = []
+        self.k_p = 0.0
+        self.cycles = 0
+        self.last_feedback = None
+        self.fault: BaseException | None = None
+        self._stop = threading.Event()
+        self._next_object = threading.Event()
+        self._hold = threading.Event()
+        self._object_name: str | None = None
+        self._grasp_start_sums: list[float] | None = None
+        self._recent: deque[tuple[dict, float]] = deque(maxlen=5)
+        self._lock = threading.Lock()
+
+    # ---- control from other threads -------------------------------------------------------
+
+    def begin_object(self, object_name: str | None = None) -> None:
+        """Start a new pre-estimation + grasp (the next object)."""
+        with self._lock:
+            self._object_name = object_name
+            self._next_object.set()
+
+    def hold(self, on: bool) -> None:
+        """Safe state: while on, the grasp commands zero velocity (the hand stays still)."""
+        if on:
+            self._hold.set()
+        else:
+            self._hold.clear()
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    @property
+    def current(self) -> GraspRecord | None:
+        return self.records[-1] if self.records else None
+
+    # ---- the loop ------------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Zero the strain gauges, then per object: pre-estimate, grasp; until stopped.
+
+        The pre-contact runs in a RealTime loop with the finest velocity step, the grasp in one
+        with the hand's full speed range (`default_realtime_config`); between objects and
+        before the first the hand rests in supervisory mode and the slave keeps the link alive.
+        """
+        try:
+            self.hand.calibration = self.hand.calibration.with_zero_from_samples(
+                [self.hand.strain_counts() for _ in range(3)]
+            )
+            while not self._stop.is_set():
+                if not self._next_object.wait(0.01):
+                    self.endpoint.poll()
+                    self._send_feedback(self.last_feedback)
+                    continue
+                with self._lock:
+                    self._next_object.clear()
+                    self.records.append(GraspRecord(self._object_name))
+                self._pre_estimate()
+                if not self._stop.is_set() and not self._next_object.is_set():
+                    self._grasp()
+        except BaseException as error:  # reported to the owner, who puts things in a safe state
+            self.fault = error
+            raise
+        finally:
+            self.phase = SlavePhase.STOPPED
+            self._send_feedback(self.last_feedback)
+
+    def _pre_estimate(self) -> None:
+        record = self.current
+        assert record is not None
+        self.phase = SlavePhase.PRE_ESTIMATING
+        estimator = PreEstimator(self.settings)
+        with self.hand.realtime(fine_velocity_config()) as loop:
+            feedback = loop.cycle()
+            while not estimator.done and not self._stop.is_set():
+                self._exchange_link(feedback)
+                now = self.clock(feedback, estimator.cycles)
+                velocities = estimator.step(feedback.joint_angles_rad,
+                                            feedback.fingertip_forces_n, now)
+                feedback = loop.cycle(velocities)
+        record.estimate = estimator.result()
+        self.k_p = record.estimate.k_p
+        self.phase = SlavePhase.GRASPING
+
+    def _grasp(self) -> None:
+        record = self.current
+        assert record is not None
+        self._grasp_start_sums = None
+        self._recent.clear()
+        still = {motor: 0.0 for motor in (*FINGERS, SPREAD)}
+        with self.hand.realtime(controller=self.controller) as loop:
+            feedback = loop.cycle()
+            next_wake = time.monotonic()
+            while not self._stop.is_set() and not self._next_object.is_set():
+                command = self._exchange_link(feedback)
+                velocities = still
+                dead_man = command is not None and bool(command.master_flags & 0x02)
+                if self._hold.is_set() or not self.endpoint.link_ok() or not dead_man:
+                    if self.phase is SlavePhase.GRASPING:
+                        record.stops += 1
+                    self.phase = SlavePhase.STOPPED  # hold still until commands return
+                else:
+                    self.phase = SlavePhase.GRASPING
+                    velocities = self._grasp_step(feedback, command, record,
+                                                  self.clock(feedback, record.cycles))
+                record.cycles += 1
+                if self.pace_s:
+                    next_wake += self.pace_s
+                    delay = next_wake - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                    else:
+                        next_wake = time.monotonic()
+                feedback = loop.cycle(velocities)
+            loop.cycle(still)
+
+    def _exchange_link(self, feedback):
+        """Feedback out, the newest master command in (None before the first)."""
+        self.cycles += 1
+        self.last_feedback = feedback
+        self.endpoint.poll()
+        self._send_feedback(feedback)
+        if self.on_cycle is not None:
+            self.on_cycle(self)
+        packet = self.endpoint.latest()
+        return packet.command if packet is not None else None
+
+    def _grasp_step(self, feedback, command, record: GraspRecord,
+                    now_s: float) -> dict[int, float]:
+        sums = list(command.target_rad)
+        if self._grasp_start_sums is None:
+            self._grasp_start_sums = sums
+            record.start_positions_rad = {
+                m: a for m, a in feedback.joint_angles_rad.items() if a is not None
+            }
+        velocities: dict[int, float] = {}
+        for index, motor in enumerate((*FINGERS, SPREAD)):
+            start = record.start_positions_rad.get(motor)
+            position = feedback.joint_angles_rad.get(motor)
+            if start is None or position is None:
+                velocities[motor] = 0.0
+                continue
+            change = sums[index] - self._grasp_start_sums[index]
+            # Forward (-z) closes the fingers; the spread follows +x.
+            target = start - change if motor in FINGERS else start + change
+            velocities[motor] = self.controller.velocity_rad_s(target, position)
+        # How fast the fingers close: the fastest finger speed seen, over a 5-sample window
+        # of positions on the slave's clock (the operator's push is the same for every object).
+        self._recent.append((feedback.joint_angles_rad, now_s))
+        if len(self._recent) == self._recent.maxlen:
+            (old_angles, old_time_s), (new_angles, new_time_s) = self._recent[0], self._recent[-1]
+            if new_time_s > old_time_s:
+                speed = max(((new_angles.get(f) or 0.0) - (old_angles.get(f) or 0.0))
+                            / (new_time_s - old_time_s) for f in FINGERS)
+                record.peak_closing_speed_rad_s = max(record.peak_closing_speed_rad_s, speed)
+        record.peak_command_rad_s = max(record.peak_command_rad_s,
+                                        max(velocities[f] for f in FINGERS))
+        record.peak_force_n = max(record.peak_force_n, feedback.averaged_force_n)
+        return velocities
+
+    def _send_feedback(self, feedback) -> None:
+        from telehaptic.core import LinkPhase, SlaveFeedback
+
+        message = SlaveFeedback()
+        flags = 0x01 | 0x02  # ready, RealTime
+        if self.endpoint.link_ok():
+            flags |= 0x10
+        if self.phase is SlavePhase.STOPPED:
+            flags |= 0x20
+        if self.fault is not None:
+            flags |= 0x08
+        message.hand_flags = flags
+        message.phase = LinkPhase(int(self.phase))
+        if feedback is not None:
+            angles = feedback.joint_angles_rad
+            message.position_rad = [float(angles.get(m) or 0.0) for m in (*FINGERS, SPREAD)]
+            forces = feedback.fingertip_forces_n
+            message.grasp_force_n = [float(forces.get(f, 0.0)) for f in FINGERS]
+            # Eq. 7 is what the operator feels: only while grasping, not during the automatic
+            # pre-contact (whose per-finger forces still go out in grasp_force_n).
+            if self.phase is SlavePhase.GRASPING:
+                message.feedback_force_n = float(feedback.averaged_force_n)
+        record = self.current
+        estimate = record.estimate if record is not None else None
+        if estimate is not None:
+            valid = 0
+            for index, finger in enumerate(FINGERS):
+                if finger in estimate.k:
+                    valid |= 1 << index
+            message.estimate_valid = valid
+            message.stiffness = [float(estimate.k.get(f, 0.0)) for f in FINGERS]
+            message.damping = [float(estimate.lam.get(f, 0.0)) for f in FINGERS]
+            message.exponent = [float(estimate.n.get(f, 0.0)) for f in FINGERS]
+            message.mean_stiffness = float(estimate.mean_stiffness_n_per_m)
+            message.k_p = float(self.k_p) if math.isfinite(self.k_p) else 0.0
+        self.endpoint.send_feedback(message)
