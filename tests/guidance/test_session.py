@@ -1,0 +1,233 @@
+"""The guidance session end to end against the emulators over real transports.
+
+ARCOS robot + arm on a pty at 9600 baud (or TCP on loopback), SideWinder behind its UDP HID
+transport, the synthetic camera rendering the scene from the emulated arm's true pose, and a
+simulated operator whose hand holds the emulated stick. Every check of the task's outcome uses
+the scene's ground truth (where the target really projects, how far the camera really is),
+never the tracker's estimate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import time
+from contextlib import redirect_stdout
+
+import numpy as np
+import pytest
+from telehaptic.drivers import arcos
+
+from telehaptic.config import GuidanceSettings
+from telehaptic.guidance.session import GuidanceSession, SessionOptions, best_servo_ticks
+from telehaptic.guidance.sim_world import SimWorldConfig
+from telehaptic.sim.operator import OperatorConfig
+
+TIMEOUT_S = 40.0  # generous: a loaded 2-core machine runs every emulator in Python
+
+
+def wait_for(predicate, timeout_s: float = TIMEOUT_S, what: str = "condition"):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def make_session():
+    sessions: list[GuidanceSession] = []
+
+    def make(settings: GuidanceSettings | None = None, **options) -> GuidanceSession:
+        session = GuidanceSession(settings or GuidanceSettings(), sim=True,
+                                  options=SessionOptions(**options))
+        sessions.append(session)
+        return session
+
+    yield make
+    for session in sessions:
+        session.stop()
+
+
+def arm_commands(world) -> int:
+    arm_pos = 77  # ARM_POS command number (reference/arcos.md, arm commands table)
+    return sum(1 for c in world.robot.commands_received() if c.code == arm_pos)
+
+
+def test_centering_then_approaching_complete_in_the_grasp_zone_without_touching(make_session):
+    session = make_session()
+    session.start()
+    world = session.world
+    assert world.robot_url.startswith("/dev/pts/")  # the arm really is behind a serial pty
+    assert world.joystick_url.startswith("hid+udp://127.0.0.1:")
+    seen_walls = wait_for(lambda: world.joystick_device.playing, what="a spring wall playing")
+    assert seen_walls
+    wait_for(lambda: session.done, what="the tasks to complete")
+    status = session.status()
+    config = session.controller_config
+    s = session.settings
+    centering, approaching = status["centering"], status["approaching"]
+    # Centering completed with the object really inside the centre area at that moment.
+    assert centering["completed"] is True
+    assert centering["error_at_completion_px"] <= config.centred_enter_px + 1.0
+    assert centering["time_s"] > 0
+    # The approach stopped in the configured grasp zone (true camera-to-object distance) and
+    # the fingers never touched the object.
+    assert approaching["completed"] is True
+    assert s.grasp_near_m <= approaching["final_distance_m"] <= s.grasp_far_m
+    assert approaching["touched"] is False
+    assert approaching["min_distance_m"] > session.options.touch_distance_m
+    assert s.grasp_near_m <= world.truth().depth_m <= s.grasp_far_m  # and it stays there
+    assert status["task_state"] == "hold" and status["state"] == "complete"
+    states = session._record.states_seen
+    assert states.index("centering") < states.index("approaching") < states.index("hold")
+    # Really driven: ARM_POS reached the emulator over the pty, the stick was moved by the
+    # operator under the walls, both loops measured themselves.
+    assert arm_commands(world) >= 5
+    assert status["arm_commands"] >= 5
+    assert max(abs(v) for v in session._stick_di) > 500
+    for loop in ("camera", "arm"):
+        timing = status["loops"][loop]
+        assert timing["ticks"] > 5
+        assert timing["work_max_s"] >= timing["work_last_s"] >= 0
+        assert timing["lateness_max_s"] >= 0 and timing["overruns"] >= 0
+    assert status["latency"]["frame_to_hid"]["p50_s"] is not None
+    json.dumps(status)  # JSON-serialisable, as the status socket needs
+    assert session.healthy()
+
+
+def test_target_lost_means_zero_force_at_once(make_session):
+    session = make_session(approach=False, world=SimWorldConfig(arcos_transport="tcp"))
+    session.start()
+    world = session.world
+    assert world.robot_url.startswith("tcp://127.0.0.1:")
+    wait_for(lambda: world.joystick_device.playing and session.status()["task_state"]
+             == "centering", what="centering walls playing")
+    world.move_target(1.0, 0.0)  # far out of view
+    wait_for(lambda: session.status()["task_state"] == "idle", what="the target to be lost")
+    wait_for(lambda: not world.joystick_device.playing, timeout_s=2.0,
+             what="every effect stopped")
+    assert world.joystick_device.force == (0.0, 0.0)
+    assert world.joystick_device.total_force() == (0.0, 0.0)
+    # It stays so: no wall comes back while nothing is in view.
+    time.sleep(0.5)
+    assert not world.joystick_device.playing
+    assert session.status()["task_state"] == "idle"
+    assert session.healthy()
+
+
+def test_safe_state_stops_the_arm_the_base_and_every_effect(make_session):
+    # The operator leans forward (stick -y) on top of following the walls.
+    world_config = SimWorldConfig(operator=OperatorConfig(own_push_di=(0.0, -1500.0), seed=2))
+    session = make_session(world=world_config)
+    session.start()
+    world = session.world
+    robot = world.robot
+    # 1. The arm in motion under the guidance.
+    wait_for(lambda: robot.arm.any_moving() and world.joystick_device.playing,
+             what="the arm moving with a wall playing")
+    session.safe_state()
+    wait_for(lambda: not robot.arm.any_moving(), timeout_s=2.0, what="the arm stopped")
+    assert not world.joystick_device.playing
+    assert world.joystick_device.total_force() == (0.0, 0.0)
+    commands = arm_commands(world)
+    ticks = robot.arm_joint_ticks()
+    time.sleep(0.6)  # three arm periods: the held session sends nothing
+    assert arm_commands(world) == commands
+    assert robot.arm_joint_ticks() == ticks
+    assert not world.joystick_device.playing
+    assert session.status()["state"] == "safe"
+    session.stop()
+
+    # 2. Base driving (button 2 held, the operator pushing forward).
+    session.start()
+    world = session.world
+    robot = world.robot
+    world.joystick_device.buttons[1] = True
+    wait_for(lambda: robot.is_moving(), what="the base driving")
+    assert session.status()["mode"] == "base"
+    assert not world.joystick_device.playing  # no walls while the stick drives the base
+    assert robot.true_velocity()[0] > 0  # stick forward (-y) drives forward
+    session.safe_state()
+    wait_for(lambda: not robot.is_moving(), timeout_s=3.0, what="the base stopped")
+    time.sleep(0.5)
+    assert not robot.is_moving()
+    assert not robot.arm.any_moving()
+    assert not world.joystick_device.playing
+
+
+def test_deadman_released_means_no_force_and_no_arm_motion(make_session):
+    settings = dataclasses.replace(GuidanceSettings(), deadman_button=1)
+    session = make_session(settings)
+    session.start()
+    world = session.world
+    wait_for(lambda: session.status()["task_state"] == "centering", what="target acquired")
+    commands = arm_commands(world)
+    time.sleep(0.6)
+    assert session.status()["mode"] == "released"
+    assert not world.joystick_device.playing
+    assert arm_commands(world) == commands
+    world.joystick_device.buttons[0] = True  # the operator grips the dead-man button
+    wait_for(lambda: world.joystick_device.playing, timeout_s=5.0, what="walls once held")
+    wait_for(lambda: arm_commands(world) > commands, timeout_s=5.0, what="arm commands")
+    world.joystick_device.buttons[0] = False
+    wait_for(lambda: not world.joystick_device.playing, timeout_s=2.0, what="walls off")
+
+
+def test_servo_rounding_sees_at_least_as_well_as_rounding_each_joint():
+    kinematics = arcos.PioneerArmKinematics()
+    joints = [arcos.emulator.DEFAULT_ARM_JOINTS[j] for j in range(5)]
+    info = [arcos.codec.ArmJointInfo(j.speed_ms, j.home, j.minimum, j.center, j.maximum,
+                                     j.ticks_per_90) for j in joints]
+    rng = np.random.default_rng(3)
+    home = np.radians([0.0, 30.0, -60.0, 0.0, -60.0])
+    view_m = 0.15
+
+    def cost(degrees):
+        # How far from the image centre the point the continuous pose looks at lands (and,
+        # lightly weighted, how far off along the axis): what the rounding should minimise.
+        p_want, r_want = kinematics.forward(q)
+        seen = p_want + view_m * r_want[:, 2]
+        p, r = kinematics.forward(np.radians(degrees))
+        local = r.T @ (seen - p)
+        return math.hypot(local[0], local[1]) + 0.2 * abs(local[2] - view_m)
+
+    better = 0
+    for _ in range(40):
+        q = home + rng.uniform(-0.3, 0.3, 5)
+        ticks, degrees = best_servo_ticks(kinematics, q, info, view_m)
+        naive = [arcos.ticks_to_degrees(j, arcos.degrees_to_ticks(j, math.degrees(a), i), i)
+                 for j, (a, i) in enumerate(zip(q, info, strict=True), 1)]
+        # The chosen ticks encode exactly the degrees returned, within each joint's range.
+        for j, (t, d, i) in enumerate(zip(ticks, degrees, info, strict=True), 1):
+            assert arcos.degrees_to_ticks(j, d, i) == t
+            assert abs(d - math.degrees(q[j - 1])) <= 90.0 / i.ticks_per_90_deg + 1e-9
+        # Rounding each joint to nearest is one of the candidates: never better than the pick.
+        assert cost(degrees) <= cost(naive) + 1e-12
+        better += cost(degrees) < cost(naive) - 1e-4
+    assert better > 10  # and clearly better in many poses
+
+
+def test_telehaptic_run_sim_session_guidance_json():
+    from telehaptic import cli
+
+    out = io.StringIO()
+    with redirect_stdout(out):
+        code = cli.main(["run", "--sim", "--session", "guidance", "--duration", "40", "--json",
+                         "--no-live"])
+    assert code == 0
+    document = json.loads(out.getvalue())
+    entry = document["guidance"]
+    assert entry["faults"] == []
+    summary = entry["status"]
+    assert summary["centering"]["completed"] is True
+    assert isinstance(summary["centering"]["time_s"], float)
+    assert isinstance(summary["centering"]["final_error_px"], float)
+    assert summary["approaching"]["completed"] is True
+    assert summary["approaching"]["touched"] is False
+    assert 0.06 <= summary["approaching"]["final_distance_m"] <= 0.09
+    assert summary["done"] is True  # ended by the task, well before the 40 s
