@@ -2,8 +2,8 @@
 
 For each object the emulated fingertip makes a light contact, presses in and out (seed 001,
 figure 2) and the C++ Hunt-Crossley estimator runs on the 10 ms samples. The demo prints the
-estimated k, lambda and n beside the truth, the effective stiffness dF/dx at a reference
-penetration (the number that orders objects whatever their n), the motion-mapping gain k_p of
+estimated k, lambda and n beside the truth, the stiffness dF/dx where the contact force is
+2 N (the number that orders objects whatever their n), the motion-mapping gain k_p of
 equation 4 and how long the estimate took to settle.
 """
 
@@ -18,11 +18,21 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from telehaptic.core import HuntCrossleyEstimator, motion_mapping_gain
+from telehaptic.grasp.pre_estimation import stiffness_at_force_n_per_m
 
 SAMPLE_PERIOD_S = 0.01  # the seed's RLS step
-REFERENCE_PENETRATION_M = 0.005
-DEFAULT_K_E = 1.0e-4  # m/N: k_p = k_e * stiffness; sponge ~0.03, tin box ~2.5
-DEFAULT_K_P_RANGE = (0.02, 5.0)
+REFERENCE_FORCE_N = 2.0  # stiffness compared where the light contact reaches this force
+
+def _grasp_defaults() -> tuple[float, tuple[float, float]]:
+    """k_e and the k_p clamp the grasp session uses by default (one source: the config)."""
+    from telehaptic.config import Settings
+
+    grasp = Settings().grasp
+    low, high = grasp.master.k_p_range
+    return grasp.slave.k_e, (low, high)
+
+
+DEFAULT_K_E, DEFAULT_K_P_RANGE = _grasp_defaults()  # rad/N, rad/m
 
 
 @dataclass
@@ -39,11 +49,6 @@ class ObjectEstimate:
     k_p: float
     settle_time_s: float
     samples: int
-
-
-def effective_stiffness_n_per_m(k: float, n: float, penetration_m: float) -> float:
-    """dF/dx of the elastic part k x^n at `penetration_m`."""
-    return n * k * penetration_m ** (n - 1.0)
 
 
 def pre_contact_trajectory(
@@ -91,7 +96,7 @@ def run_demo(
         force = force + rng.normal(0.0, noise_n, force.size) * (force > 0)
         estimator = HuntCrossleyEstimator(n=fixed_n, estimate_exponent=estimate_exponent)
         history = estimator.fit(x, xdot, force, return_history=True)
-        stiffness = effective_stiffness_n_per_m(estimator.k, estimator.n, REFERENCE_PENETRATION_M)
+        stiffness = stiffness_at_force_n_per_m(estimator.k, estimator.n, REFERENCE_FORCE_N)
         # Equation 4 on the effective stiffness, whose unit (N/m) does not depend on n.
         k_p = motion_mapping_gain(k_e, stiffness, *DEFAULT_K_P_RANGE)
         results.append(
@@ -100,7 +105,8 @@ def run_demo(
                 k_true=preset.k, k_estimated=estimator.k,
                 lam_true=preset.lam, lam_estimated=estimator.lam,
                 n_true=preset.n, n_estimated=estimator.n,
-                stiffness_true_n_per_m=preset.effective_stiffness_n_per_m(REFERENCE_PENETRATION_M),
+                stiffness_true_n_per_m=stiffness_at_force_n_per_m(preset.k, preset.n,
+                                                                  REFERENCE_FORCE_N),
                 stiffness_estimated_n_per_m=stiffness,
                 k_p=k_p,
                 settle_time_s=settle_time_s(history[:, 0]),
@@ -138,8 +144,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--noise", type=float, default=0.005, metavar="NEWTONS",
                         help="force sensor noise, standard deviation in N (default 0.005)")
-    parser.add_argument("--k-e", type=float, default=DEFAULT_K_E, metavar="M_PER_N",
-                        help=f"eq. 4 scale k_e from stiffness to k_p (default {DEFAULT_K_E})")
+    parser.add_argument("--k-e", type=float, default=DEFAULT_K_E, metavar="RAD_PER_N",
+                        help="eq. 4 scale k_e from stiffness (N/m) to k_p (finger rad per m of "
+                        f"Falcon z); default {DEFAULT_K_E}, as the grasp session")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
 
 
@@ -162,7 +169,8 @@ def main(args: argparse.Namespace) -> int:
     print(format_table(results))
     order = [r.name for r in sorted(results, key=lambda r: r.stiffness_estimated_n_per_m)]
     print(f"softest to stiffest by estimate: {', '.join(order)}")
-    print(f"(k_p = k_e * dF/dx at {REFERENCE_PENETRATION_M * 1e3:.0f} mm, k_e = {args.k_e} m/N, "
-          f"clamped to {DEFAULT_K_P_RANGE}; settle = k within 5 % of its final value; "
+    print(f"(k_p = k_e * dF/dx where the force is {REFERENCE_FORCE_N:.0f} N, "
+          f"k_e = {args.k_e} rad/N, "
+          f"clamped to {DEFAULT_K_P_RANGE} rad/m; settle = k within 5 % of its final value; "
           f"demo took {elapsed_s * 1e3:.0f} ms)")
     return 0

@@ -31,8 +31,8 @@ __all__ = [
     "PreEstimationResult",
     "PreEstimationSettings",
     "PreEstimator",
-    "effective_stiffness_n_per_m",
     "fine_velocity_config",
+    "stiffness_at_force_n_per_m",
 ]
 
 
@@ -46,9 +46,17 @@ def fine_velocity_config(motors: tuple[int, ...] = (1, 2, 3, 4)):
     return RealTimeConfig(motors, fields)
 
 
-def effective_stiffness_n_per_m(k: float, n: float, penetration_m: float) -> float:
-    """dF/dx of the elastic part k x^n at `penetration_m`: compares objects whatever their n."""
-    return n * k * penetration_m ** (n - 1.0)
+def stiffness_at_force_n_per_m(k: float, n: float, force_n: float) -> float:
+    """dF/dx of the elastic part k x^n where it reaches `force_n`: n F / x, x = (F / k)^(1/n).
+
+    The number that compares objects whatever their n (k is in N/m^n). Taken at the pre-contact's
+    own force, it stays inside the range the estimate was fitted on: a tin box reaches 2 N at
+    80 micrometres, and extrapolating it to millimetres would amplify any error in n.
+    """
+    if k <= 0.0 or n <= 0.0 or force_n <= 0.0:
+        return 0.0
+    penetration_m = (force_n / k) ** (1.0 / n)
+    return n * force_n / penetration_m
 
 
 @dataclass(frozen=True)
@@ -73,7 +81,7 @@ class PreEstimationSettings:
     # eq. 4: k_p = k_e * mean stiffness, clamped
     k_e: float = 1.0e-4
     k_p_range: tuple[float, float] = (0.02, 5.0)
-    reference_penetration_m: float = 0.005
+    reference_force_n: float = 2.0  # where the stiffness that sets k_p is taken
 
     def __post_init__(self) -> None:
         if not 0 < self.contact_force_n < self.light_force_n:
@@ -120,7 +128,7 @@ class PreEstimationResult:
     n: dict[int, float]
     samples: dict[int, int]
     contact_angle_rad: dict[int, float]
-    stiffness_n_per_m: dict[int, float]  # effective dF/dx at the reference penetration
+    stiffness_n_per_m: dict[int, float]  # dF/dx at the reference force
     mean_stiffness_n_per_m: float
     mean_k: float
     k_p: float
@@ -268,7 +276,7 @@ class PreEstimator:
         s = self.settings
         estimated = {i: f for i, f in self.fingers.items() if f.estimator.has_estimate}
         stiffness = {
-            i: effective_stiffness_n_per_m(f.estimator.k, f.estimator.n, s.reference_penetration_m)
+            i: stiffness_at_force_n_per_m(f.estimator.k, f.estimator.n, s.reference_force_n)
             for i, f in estimated.items()
         }
         mean_stiffness = sum(stiffness.values()) / len(stiffness) if stiffness else 0.0

@@ -44,7 +44,8 @@ def _read_key(path: str) -> bytes | None:
 class FalconMaster:
     """The master side: Falcon loop + grasp-feedback law + link hook."""
 
-    def __init__(self, settings, *, sim: bool, peer_address: str | None = None) -> None:
+    def __init__(self, settings, *, sim: bool, local_address: str | None = None,
+                 peer_address: str | None = None) -> None:
         from telehaptic.core import (
             FalconLoop,
             ForceLawConfig,
@@ -54,7 +55,7 @@ class FalconMaster:
         )
 
         self.settings = settings
-        local_host, local_port = parse_address(settings.local_address)
+        local_host, local_port = parse_address(local_address or settings.local_address)
         peer_host, peer_port = parse_address(peer_address or settings.peer_address)
         if settings.mapping == "constant":
             k_p_min = k_p_max = settings.k_p_constant
@@ -131,7 +132,7 @@ class HandSlave:
     """The slave side: BarrettHand + GraspSlave on a thread."""
 
     def __init__(self, settings, *, sim: bool, master_settings=None,
-                 object_name: str | None = "sponge") -> None:
+                 object_name: str | None = "sponge", local_address: str | None = None) -> None:
         from telehaptic.core import LinkEndpoint
         from telehaptic.drivers import barretthand
         from telehaptic.grasp.pre_estimation import PreEstimationSettings
@@ -147,7 +148,7 @@ class HandSlave:
             estimate_exponent=pre.estimate_exponent, initial_exponent=pre.fixed_n,
             forgetting=pre.forgetting_factor, k_e=settings.k_e, k_p_range=k_p_range,
         )
-        local_host, local_port = parse_address(settings.local_address)
+        local_host, local_port = parse_address(local_address or settings.local_address)
         peer_host, peer_port = parse_address(settings.peer_address)
         timeout_s = master_settings.link_timeout_s if master_settings is not None else 0.1
         self.endpoint = LinkEndpoint("slave", local_host=local_host, local_port=local_port,
@@ -233,12 +234,16 @@ class GraspSession:
 
     def __init__(self, settings, *, sim: bool, log=None, recorder=None,
                  objects: tuple[str, ...] | None = None,
-                 script: ScriptedGrasp | None = None) -> None:
+                 script: ScriptedGrasp | None = None,
+                 ephemeral_ports: bool | None = None) -> None:
         self.settings = settings
         self.sim = sim
         self.log = log
         self.recorder = recorder
         self.script = script or ScriptedGrasp()
+        # --sim binds both ends to free loopback ports (so that a sim never collides with a
+        # daemon or another sim); tests that put a relay in between pass False.
+        self.ephemeral_ports = sim if ephemeral_ports is None else ephemeral_ports
         if objects is None:
             from telehaptic.drivers.barretthand import OBJECTS
 
@@ -259,12 +264,19 @@ class GraspSession:
         slave_settings = self.settings.slave
         self._stop.clear()
         self._done.clear()
+        local = "127.0.0.1:0" if self.ephemeral_ports else None
         if self.sim or slave_settings.enabled:
             self.slave = HandSlave(slave_settings, sim=self.sim,
                                    master_settings=master_settings,
-                                   object_name=self.objects[0] if self.objects else None)
+                                   object_name=self.objects[0] if self.objects else None,
+                                   local_address=local)
         if self.sim or master_settings.enabled:
-            self.master = FalconMaster(master_settings, sim=self.sim)
+            peer = (f"127.0.0.1:{self.slave.endpoint.local_port}"
+                    if self.ephemeral_ports and self.slave is not None else None)
+            self.master = FalconMaster(master_settings, sim=self.sim, local_address=local,
+                                       peer_address=peer)
+            if self.ephemeral_ports and self.slave is not None:
+                self.slave.endpoint.set_peer("127.0.0.1", self.master.link.local_port)
             self.master.start()
         if self.slave is not None:
             self.slave.start()
@@ -347,6 +359,7 @@ class GraspSession:
 
     def _one_object(self, name: str) -> dict[str, Any]:
         from telehaptic.drivers.barretthand import OBJECTS
+        from telehaptic.grasp.pre_estimation import stiffness_at_force_n_per_m
 
         assert self.master is not None and self.slave is not None
         assert self.slave.emulator is not None and self.master.sim_falcon is not None
@@ -375,7 +388,8 @@ class GraspSession:
             "n_true": preset.n, "n_estimated": n_estimated,
             "lam_true": preset.lam,
             "lam_estimated": sum(estimate.lam.values()) / len(fingers) if fingers else 0.0,
-            "stiffness_true_n_per_m": preset.effective_stiffness_n_per_m(0.005),
+            "stiffness_true_n_per_m": stiffness_at_force_n_per_m(
+                preset.k, preset.n, self.slave.slave.settings.reference_force_n),
             "stiffness_estimated_n_per_m": estimate.mean_stiffness_n_per_m,
             "k_p": self.master.link.state()["applied_k_p"],
             "pre_estimation_cycles": estimate.cycles,

@@ -62,10 +62,10 @@ def test_estimated_stiffness_orders_the_five_objects(five_objects):
     by_estimate = sorted(objects, key=lambda o: o["stiffness_estimated_n_per_m"])
     assert [o["name"] for o in by_estimate] == [o["name"] for o in by_truth]
     for o in objects:
-        # Stated bound: effective stiffness within 35 % (the tin box: 80 um of travel at 2 N),
+        # Stated bound: stiffness at 2 N within 20 % (the tin box gets there in 80 um),
         # n within 0.1.
         assert o["stiffness_estimated_n_per_m"] == pytest.approx(o["stiffness_true_n_per_m"],
-                                                                 rel=0.35), o["name"]
+                                                                 rel=0.20), o["name"]
         assert o["n_estimated"] == pytest.approx(o["n_true"], abs=0.1), o["name"]
 
 
@@ -114,7 +114,8 @@ def test_link_loss_mid_grasp_stops_the_hand_and_zeroes_force_then_recovers():
                       "peer_address": f"{b_host}:{b_port}"},
         }}).grasp
         script = ScriptedGrasp(push_s=1.0, hold_s=1.5, release_s=0.5)
-        session = GraspSession(settings, sim=True, objects=("tennis_ball",), script=script)
+        session = GraspSession(settings, sim=True, objects=("tennis_ball",), script=script,
+                               ephemeral_ports=False)
         session.start()
         samples: list = []
         stop = threading.Event()
@@ -165,7 +166,8 @@ def test_impaired_link_keeps_the_master_at_1khz_and_force_continuous():
             "slave": {"local_address": f"127.0.0.1:{slave_port}",
                       "peer_address": f"{b_host}:{b_port}"},
         }}).grasp
-        session = GraspSession(settings, sim=True, objects=("tennis_ball", "rubber"))
+        session = GraspSession(settings, sim=True, objects=("tennis_ball", "rubber"),
+                               ephemeral_ports=False)
         samples: list = []
         stop = threading.Event()
         session.start()

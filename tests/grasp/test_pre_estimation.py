@@ -9,6 +9,7 @@ from telehaptic.grasp.pre_estimation import (
     PreEstimationSettings,
     PreEstimator,
     fine_velocity_config,
+    stiffness_at_force_n_per_m,
 )
 
 CYCLE_S = 0.01  # the emulator's physics step per RealTime cycle in its fast mode
@@ -49,8 +50,8 @@ def test_estimates_the_object_and_leaves_it(soft_and_stiff, name):
     truth, result = soft_and_stiff[name]
     preset = barretthand.OBJECTS[name]
     assert result.failed_fingers == ()
-    true_stiffness = preset.effective_stiffness_n_per_m(0.005)
-    # Stated bound: effective stiffness within 15 %, n within 0.1, on every finger.
+    true_stiffness = stiffness_at_force_n_per_m(preset.k, preset.n, 2.0)
+    # Stated bound: stiffness at 2 N within 15 %, n within 0.1, on every finger.
     for finger in (1, 2, 3):
         assert result.stiffness_n_per_m[finger] == pytest.approx(true_stiffness, rel=0.15)
         assert result.n[finger] == pytest.approx(preset.n, abs=0.1)
