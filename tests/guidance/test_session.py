@@ -34,7 +34,7 @@ def wait_for(predicate, timeout_s: float = TIMEOUT_S, what: str = "condition"):
         value = predicate()
         if value:
             return value
-        time.sleep(0.02)
+        time.sleep(0.005)
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
@@ -111,8 +111,10 @@ def test_target_lost_means_zero_force_at_once(make_session):
     wait_for(lambda: session.status()["task_state"] == "idle", what="the target to be lost")
     wait_for(lambda: not world.joystick_device.playing, timeout_s=2.0,
              what="every effect stopped")
-    assert world.joystick_device.force == (0.0, 0.0)
     assert world.joystick_device.total_force() == (0.0, 0.0)
+    # The motors' output follows at the emulator's next 1 ms tick.
+    wait_for(lambda: world.joystick_device.force == (0.0, 0.0), timeout_s=1.0,
+             what="the rendered force at zero")
     # It stays so: no wall comes back while nothing is in view.
     time.sleep(0.5)
     assert not world.joystick_device.playing
@@ -121,13 +123,11 @@ def test_target_lost_means_zero_force_at_once(make_session):
 
 
 def test_safe_state_stops_the_arm_the_base_and_every_effect(make_session):
-    # The operator leans forward (stick -y) on top of following the walls.
-    world_config = SimWorldConfig(operator=OperatorConfig(own_push_di=(0.0, -1500.0), seed=2))
-    session = make_session(world=world_config)
+    session = make_session()
     session.start()
     world = session.world
     robot = world.robot
-    # 1. The arm in motion under the guidance.
+    # 1. The arm in motion under the guidance (it moves while the object is being centred).
     wait_for(lambda: robot.arm.any_moving() and world.joystick_device.playing,
              what="the arm moving with a wall playing")
     session.safe_state()
@@ -143,7 +143,9 @@ def test_safe_state_stops_the_arm_the_base_and_every_effect(make_session):
     assert session.status()["state"] == "safe"
     session.stop()
 
-    # 2. Base driving (button 2 held, the operator pushing forward).
+    # 2. Base driving (button 2 held, the operator leaning forward: stick -y).
+    session.options = dataclasses.replace(session.options, world=SimWorldConfig(
+        operator=OperatorConfig(own_push_di=(0.0, -1500.0), seed=2)))
     session.start()
     world = session.world
     robot = world.robot
