@@ -15,6 +15,10 @@ CALIBRATE_DEVICES: dict[str, tuple[str, str]] = {
         "Novint Falcon: load firmware, guide homing (LED red -> green), report the workspace "
         "centre and encoder readings",
     ),
+    "camera": (
+        "telehaptic.guidance.calibrate_camera",
+        "gripper camera: intrinsics from a chessboard or the field of view, target colour model",
+    ),
 }
 
 
