@@ -63,6 +63,9 @@ def fake_factories(monkeypatch, tmp_path):
             return made
         return create
 
+    # Only the fakes: the real sessions (guidance, grasp) are tested in their own packages.
+    for real in [name for name in FACTORIES if name != "demo"]:
+        monkeypatch.delitem(FACTORIES, real)
     monkeypatch.setitem(FACTORIES, "alpha", SessionFactory(make("alpha"), lambda s: True, "a"))
     monkeypatch.setitem(FACTORIES, "beta", SessionFactory(make("beta", 2),
                                                           lambda s: s.guidance.enabled, "b"))

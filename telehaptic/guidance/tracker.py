@@ -217,6 +217,10 @@ class ObjectTracker:
         if confidence < self.config.min_confidence:
             return self._miss()
         width = float(w) if left or right else _subpixel_width(image_bgr, blob)
+        if not width > 0.0:
+            # The sub-pixel edge search found no width (a blob with no measurable edges, e.g.
+            # a thin sliver of noise): no size, so no distance -- not a target.
+            return self._miss()
         distance = distance_from_width(width, self.config.object_width_m, k.focal_px)
         obs = Observation(
             found=True,
