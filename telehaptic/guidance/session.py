@@ -101,6 +101,9 @@ class SessionOptions:
     overrun_storm: int = 30  # overruns within `overrun_window_s`: fault
     overrun_window_s: float = 2.0
     world: Any = None  # a SimWorldConfig for sim runs (None: defaults)
+    # `telehaptic calibrate camera --out FILE`: its intrinsics and colour model replace the
+    # ones derived from [guidance] (field of view, target hue). None: use [guidance].
+    camera_calibration: str | None = None
 
 
 def intrinsics_from_settings(settings: GuidanceSettings):
@@ -205,7 +208,19 @@ class GuidanceSession:
         self.recorder = recorder
         self.finish_after_hold_s = (1.0 if sim else None) if o.finish_after_hold_s == -1.0 \
             else o.finish_after_hold_s
-        self.intrinsics = intrinsics_from_settings(settings)
+        self.calibration = None
+        if o.camera_calibration is not None:
+            from telehaptic.guidance.calibration import CameraCalibration
+
+            self.calibration = CameraCalibration.load(o.camera_calibration)
+        self.intrinsics = (self.calibration.intrinsics if self.calibration is not None
+                           else intrinsics_from_settings(settings))
+        if (self.intrinsics.width_px, self.intrinsics.height_px) != (
+                settings.camera_width_px, settings.camera_height_px):
+            raise ValueError(
+                f"camera calibration {o.camera_calibration} is for "
+                f"{self.intrinsics.width_px}x{self.intrinsics.height_px}, but [guidance] "
+                f"captures {settings.camera_width_px}x{settings.camera_height_px}")
         self.camera_period_s = 1.0 / settings.camera_rate_hz
         self.world = None  # SimWorld when sim
         self.robot = None
@@ -466,8 +481,11 @@ class GuidanceSession:
 
     def _make_pipeline(self) -> GuidancePipeline:
         s, o = self.settings, self.options
-        if s.target_tracker == "colour":
-            segmenter: ColourModel | SalientSegmenter = ColourModel(
+        if s.target_tracker == "colour" and self.calibration is not None \
+                and self.calibration.colour_model is not None:
+            segmenter: ColourModel | SalientSegmenter = self.calibration.colour_model
+        elif s.target_tracker == "colour":
+            segmenter = ColourModel(
                 hue_centre=s.target_hue, hue_half_width=s.target_hue_half_width,
                 saturation_min=100, value_min=50)
         else:
