@@ -249,6 +249,16 @@ class GuidanceSession:
         self._arm_sent_ticks: tuple[int, ...] | None = None
         self.commands_sent = 0
         self._done = False
+        self._recording_failed = False
+        self._last_timing_record = 0.0
+        if recorder is not None:
+            from telehaptic.recording import SCHEMAS
+
+            for topic, schema in (("/tracker", "telehaptic.Tracker"),
+                                  ("/joystick", "telehaptic.Joystick"),
+                                  ("/arm_pose", "telehaptic.ArmPose"),
+                                  ("/loop_timing", "telehaptic.LoopTiming")):
+                recorder.add_channel(topic, SCHEMAS[schema])
 
     # ---- Session protocol ----------------------------------------------------------------------
 
@@ -575,6 +585,8 @@ class GuidanceSession:
             self._last_output = out
             self._update_mapping(out, stick)
             self._update_record(out)
+        if self.recorder is not None:
+            self._record_frame(out, stick, buttons)
         if self._held.is_set():
             return frame_at - read_from
         push = not out.lost and self._mode in ("lateral", "approach")
@@ -709,6 +721,10 @@ class GuidanceSession:
             arm.set_joint_positions_deg(degrees)
             self._arm_sent_ticks = ticks
             self.commands_sent += 1
+            if self.recorder is not None:
+                self._record_arm(np.radians(degrees), commanded=True)
+        if self.recorder is not None:
+            self._record_arm(np.asarray(arm.joint_positions_rad()[:5]), commanded=False)
 
     def _drive_base(self, stick: np.ndarray) -> None:
         o = self.options
@@ -721,6 +737,51 @@ class GuidanceSession:
         v, w = -shaped(y) * o.base_speed_m_s, -shaped(x) * o.base_turn_rad_s
         self.robot.set_velocity(v, w)
         self._base_moving = v != 0.0 or w != 0.0
+
+    # ---- recording (MCAP, schemas in telehaptic.recording) ---------------------------------------
+
+    def _write(self, topic: str, message: dict[str, Any]) -> None:
+        try:
+            self.recorder.write(topic, message)
+        except Exception as exc:  # a full disk must not stop the teleoperation
+            if not self._recording_failed:
+                self._recording_failed = True
+                self._log("error", "guidance_recording_failed", topic=topic, error=str(exc))
+
+    def _record_frame(self, out: GuidanceOutput, stick: tuple[float, float],
+                      buttons: tuple[bool, ...]) -> None:
+        from telehaptic.guidance.law import wall_force
+
+        obs = out.observation
+        self._write("/tracker", {
+            "found": bool(obs.found), "u_px": float(obs.centre_px[0]),
+            "v_px": float(obs.centre_px[1]), "width_px": float(obs.width_px),
+            "distance_to_centre_px": float(math.hypot(*out.error_px)),
+            "distance_m": out.distance_m, "task_state": out.state.value,
+        })
+        self._write("/joystick", {
+            "x_di": stick[0], "y_di": stick[1],
+            "buttons": sum(1 << n for n, pressed in enumerate(buttons) if pressed),
+            "wall_offsets_di": [out.x_wall.offset, out.y_wall.offset],
+            "force_di": [wall_force(out.x_wall, stick[0]), wall_force(out.y_wall, stick[1])],
+        })
+        now = time.monotonic()
+        if now - self._last_timing_record >= 1.0:
+            self._last_timing_record = now
+            for timer in (self.camera_timer, self.arm_timer):
+                t = timer.to_dict()
+                self._write("/loop_timing", {
+                    "loop": timer.name, "rate_hz": t["rate_hz"], "period_s": timer.period_s,
+                    "lateness_max_s": t["lateness_max_s"], "work_max_s": t["work_max_s"],
+                    "overruns": t["overruns"]})
+
+    def _record_arm(self, joints_rad: np.ndarray, commanded: bool) -> None:
+        position, _ = self.kinematics.forward(joints_rad)
+        self._write("/arm_pose", {
+            "joint_angles_rad": [float(a) for a in joints_rad],
+            "gripper_xyz_m": [float(v) for v in position - self.kinematics.base_position_m],
+            "commanded": commanded,
+        })
 
     # ---- misc ----------------------------------------------------------------------------------
 
