@@ -15,6 +15,10 @@ CALIBRATE_DEVICES: dict[str, tuple[str, str]] = {
         "Novint Falcon: load firmware, guide homing (LED red -> green), report the workspace "
         "centre and encoder readings",
     ),
+    "hand": (
+        "telehaptic.drivers.barretthand.calibrate",
+        "BarrettHand strain gauges: unloaded S0 and gain k_f per finger (seed eq. 6)",
+    ),
     "camera": (
         "telehaptic.guidance.calibrate_camera",
         "gripper camera: intrinsics from a chessboard or the field of view, target colour model",

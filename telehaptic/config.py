@@ -570,6 +570,30 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
     return settings
 
 
+def update_config_file(path: str | Path, section: str, values: Mapping[str, Any]) -> Settings:
+    """Write calibration results into a config file: set `values` under the dotted `section`.
+
+    The file is created if missing. The result is validated before anything is written (a bad
+    value leaves the file as it was). The file is rewritten from its parsed content, so comments
+    are not kept.
+    """
+    import tomli_w
+
+    path = Path(path)
+    data: dict[str, Any] = {}
+    if path.exists():
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    table = data
+    for key in section.split("."):
+        table = table.setdefault(key, {})
+        if not isinstance(table, dict):
+            raise ConfigError([Problem(section, table, "a table")], str(path))
+    table.update({key: list(v) if isinstance(v, tuple) else v for key, v in values.items()})
+    settings = settings_from_mapping(data, str(path))
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
+    return settings
+
+
 def load_settings(path: str | Path | None) -> Settings:
     """Read and validate one TOML file; None gives the defaults (what `--sim` uses)."""
     if path is None:

@@ -170,6 +170,12 @@ class HandSlave:
         else:
             url = settings.hand_url
         self.hand = barretthand.connect(url, model=settings.model, baud=38400 if sim else None)
+        if settings.strain_k_f_n_per_count:  # from `telehaptic calibrate hand`
+            nominal = barretthand.StrainCalibration.nominal(self.hand.model)
+            zero = settings.strain_zero_counts or tuple(nominal.zero_counts.values())
+            self.hand.calibration = barretthand.StrainCalibration(
+                dict(zip((1, 2, 3), zero, strict=True)),
+                dict(zip((1, 2, 3), settings.strain_k_f_n_per_count, strict=True)))
         self.hand.initialize()
         self.hand.open_fingers()
         self.slave = GraspSlave(self.hand, self.endpoint, settings=estimation, clock=clock,
