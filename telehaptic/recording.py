@@ -238,8 +238,8 @@ SCHEMAS: dict[str, ChannelSchema] = {s.name: s for s in (
         "k": F("number", "elastic parameter k (F = k x^n + lambda x^n xdot)"),
         "lam": F("number", "damping parameter lambda"),
         "n": F("number", "exponent n"),
-        "stiffness_n_per_m": F("number", "effective stiffness dF/dx at the reference "
-                               "penetration", "N/m"),
+        "stiffness_n_per_m": F("number", "stiffness dF/dx where the contact force reaches "
+                               "the reference force (2 N by default)", "N/m"),
         "k_p": F("number", "motion mapping gain from seed eq. 4"),
         "samples": F("integer", "samples the estimate rests on"),
     }, additional_properties=True),

@@ -262,6 +262,14 @@ class GraspSession:
         self._done = threading.Event()
         self._results: list[dict[str, Any]] = []
         self._error: BaseException | None = None
+        self._recording: threading.Thread | None = None
+        if recorder is not None:
+            from telehaptic.recording import SCHEMAS
+
+            for topic, schema in (("/falcon", "telehaptic.Falcon"), ("/hand", "telehaptic.Hand"),
+                                  ("/estimate", "telehaptic.Estimate"),
+                                  ("/loop_timing", "telehaptic.LoopTiming")):
+                recorder.add_channel(topic, SCHEMAS[schema])
 
     # ---- Session protocol ---------------------------------------------------------------
 
@@ -290,11 +298,16 @@ class GraspSession:
             self._operator = threading.Thread(target=self._operate, name="grasp-operator",
                                               daemon=True)
             self._operator.start()
+        if self.recorder is not None:
+            self._recording = threading.Thread(target=self._record, name="grasp-recording",
+                                               daemon=True)
+            self._recording.start()
 
     def stop(self) -> None:
         self._stop.set()
-        if self._operator is not None:
-            self._operator.join(timeout=10.0)
+        for thread in (self._operator, self._recording):
+            if thread is not None:
+                thread.join(timeout=10.0)
         if self.slave is not None:
             self.slave.stop()
         if self.master is not None:
@@ -350,6 +363,54 @@ class GraspSession:
                            "lateness_p99_us": loop["lateness"]["p99_s"] * 1e6,
                            "overruns": loop["overruns"], "ticks": loop["ticks"]}
         return {"objects": list(self._results), "link": link, "master_loop": master_loop}
+
+    # ---- recording ------------------------------------------------------------------------
+
+    def _record(self, rate_hz: float = 100.0) -> None:
+        """Falcon and hand state at `rate_hz`, loop timing each second, estimates when made."""
+        recorder = self.recorder
+        period_s = 1.0 / rate_hz
+        estimates_written = 0
+        next_timing = time.monotonic()
+        while not self._stop.wait(period_s):
+            if self.master is not None:
+                snapshot = self.master.loop.snapshot()
+                recorder.write("/falcon", {
+                    "position_m": snapshot["position_m"], "force_n": snapshot["force_n"],
+                    "buttons": snapshot["buttons"], "k_p": snapshot["k_p"]})
+                if time.monotonic() >= next_timing:
+                    next_timing += 1.0
+                    stats = self.master.loop.stats()
+                    recorder.write("/loop_timing", {
+                        "loop": "falcon", "rate_hz": 1.0 / max(stats["period"]["p50_s"], 1e-9),
+                        "period_s": 1.0 / self.settings.master.loop_rate_hz,
+                        "lateness_max_s": stats["lateness"]["max_s"],
+                        "work_max_s": stats["work"]["max_s"], "overruns": stats["overruns"]})
+            if self.slave is not None:
+                slave = self.slave.slave
+                feedback = slave.last_feedback
+                if feedback is not None:
+                    angles = feedback.joint_angles_rad
+                    recorder.write("/hand", {
+                        "finger_angles_rad": [angles.get(m) or 0.0 for m in (1, 2, 3, 4)],
+                        "fingertip_force_n": [feedback.fingertip_forces_n.get(f, 0.0)
+                                              for f in (1, 2, 3)],
+                        "averaged_force_n": feedback.averaged_force_n})
+                done = [r for r in slave.records if r.estimate is not None]
+                for record in done[estimates_written:]:
+                    self._record_estimate(record)
+                estimates_written = len(done)
+
+    def _record_estimate(self, record) -> None:
+        estimate = record.estimate
+        for finger in sorted(estimate.k):
+            self.recorder.write("/estimate", {
+                "finger": finger, "k": estimate.k[finger], "lam": estimate.lam[finger],
+                "n": estimate.n[finger], "stiffness_n_per_m": estimate.stiffness_n_per_m[finger],
+                "k_p": estimate.k_p, "samples": estimate.samples[finger],
+                "object": record.object_name})
+        self.recorder.event("object_estimated", object=record.object_name, k_p=estimate.k_p,
+                            stiffness_n_per_m=estimate.mean_stiffness_n_per_m)
 
     # ---- the simulated operator -----------------------------------------------------------
 

@@ -202,3 +202,21 @@ def test_impaired_link_keeps_the_master_at_1khz_and_force_continuous():
             allowed_n = max_rate_n_per_s * (time_b_s - time_a_s)
             assert abs(force_b - force_a) <= allowed_n * (1 + 1e-6) + 1e-9
     assert all(o["stiffness_estimated_n_per_m"] > 0 for o in result["objects"])
+
+
+def test_the_session_records_falcon_hand_and_estimates_to_mcap(tmp_path):
+    from telehaptic.recording import Recorder, read_recording
+
+    path = tmp_path / "grasp.mcap"
+    recorder = Recorder(path, "grasp")
+    run_until_done(GraspSession(grasp_settings(), sim=True, objects=("foam",),
+                                recorder=recorder))
+    recorder.close()
+    recording = read_recording(path)
+    falcon = recording.series("/falcon")
+    hand = recording.series("/hand")
+    estimates = recording.series("/estimate")
+    assert len(falcon["k_p"]) > 50 and len(hand["averaged_force_n"]) > 50
+    assert sorted(estimates["finger"].tolist()) == [1, 2, 3]
+    assert (estimates["stiffness_n_per_m"] > 0).all()
+    assert [e["object"] for e in recording.events("object_estimated")] == ["foam"]
