@@ -449,11 +449,14 @@ class GuidanceSession:
 
             robot_url, joystick_url = s.robot_url, s.joystick_url
             self._camera_paces = True  # read() blocks until the next frame
-        self.robot = arcos.connect(robot_url, on_fault=self._device_fault)
-        self.joystick = sidewinder.open(joystick_url)
+        with _naming_device("robot", robot_url):
+            self.robot = arcos.connect(robot_url, on_fault=self._device_fault)
+        with _naming_device("joystick", joystick_url):
+            self.joystick = sidewinder.open(joystick_url)
         if self.camera is None:
-            self.camera = OpenCVCamera(s.camera_device, s.camera_width_px, s.camera_height_px,
-                                       s.camera_rate_hz)
+            with _naming_device("camera", s.camera_device):
+                self.camera = OpenCVCamera(s.camera_device, s.camera_width_px,
+                                           s.camera_height_px, s.camera_rate_hz)
 
     def _close_devices(self) -> None:
         for name in ("joystick", "robot", "camera"):
@@ -534,9 +537,12 @@ class GuidanceSession:
                 self.safe_state()
 
     def _device_fault(self, error: BaseException) -> None:
-        """ARCOS reader thread: link lost or checksum storm."""
+        """ARCOS reader thread: link lost or checksum storm. Nothing may push or move on."""
         self._fault = {"kind": "device_lost", "recoverable": True,
                        "detail": f"robot: {type(error).__name__}: {error}"}
+        self._log("error", "guidance_device_lost", device="robot", error=str(error))
+        with contextlib.suppress(Exception):  # the supervisor calls it again and reports
+            self.safe_state()
 
     def _paced(self, period_s: float, timer: LoopTimer, body, self_paced: bool = False) -> None:
         due = time.monotonic()
@@ -827,6 +833,18 @@ def best_servo_ticks(kinematics, joints_rad: np.ndarray, joint_info,
     ticks = best[1]
     return ticks, [ticks_to_degrees(j, t, info)
                    for j, (t, info) in enumerate(zip(ticks, joint_info[:5], strict=True), 1)]
+
+
+@contextlib.contextmanager
+def _naming_device(device: str, url: str):
+    """A device that cannot be opened: a SessionFault naming it (the supervisor retries)."""
+    try:
+        yield
+    except Exception as exc:
+        from telehaptic.service import FaultKind, SessionFault
+
+        raise SessionFault(FaultKind.DEVICE_LOST,
+                           f"{device} at {url}: {type(exc).__name__}: {exc}") from exc
 
 
 def _gone(exc: BaseException) -> bool:

@@ -23,6 +23,7 @@ from telehaptic.drivers import arcos
 from telehaptic.config import GuidanceSettings
 from telehaptic.guidance.session import GuidanceSession, SessionOptions, best_servo_ticks
 from telehaptic.guidance.sim_world import SimWorldConfig
+from telehaptic.service import FaultKind, SessionFault
 from telehaptic.sim.operator import OperatorConfig
 
 TIMEOUT_S = 40.0  # generous: a loaded 2-core machine runs every emulator in Python
@@ -233,3 +234,30 @@ def test_telehaptic_run_sim_session_guidance_json():
     assert summary["approaching"]["touched"] is False
     assert 0.06 <= summary["approaching"]["final_distance_m"] <= 0.09
     assert summary["done"] is True  # ended by the task, well before the 40 s
+
+
+def test_robot_link_lost_is_a_device_fault_and_the_joystick_goes_quiet(make_session):
+    session = make_session()
+    session.start()
+    world = session.world
+    wait_for(lambda: world.joystick_device.playing, what="a wall playing")
+    world.robot.unplug()  # the serial cable pulled
+    fault = wait_for(lambda: session.status().get("fault"), timeout_s=10.0,
+                     what="a fault reported")
+    assert fault["kind"] == "device_lost" and "robot" in fault["detail"]
+    wait_for(lambda: not world.joystick_device.playing, timeout_s=2.0, what="walls off")
+    assert not session.healthy()
+    time.sleep(0.3)
+    assert not world.joystick_device.playing  # and nothing starts them again
+
+
+def test_a_robot_that_is_not_there_fails_start_clearly_and_leaves_nothing_open(tmp_path):
+    missing = tmp_path / "ttyUSB9"
+    settings = dataclasses.replace(GuidanceSettings(), robot_url=str(missing))
+    session = GuidanceSession(settings, sim=False)
+    with pytest.raises(SessionFault, match=r"robot at .*ttyUSB9") as raised:
+        session.start()
+    assert raised.value.fault.kind is FaultKind.DEVICE_LOST
+    assert session.robot is None and session.joystick is None and session.camera is None
+    session.safe_state()  # nothing to make safe: no error
+    session.stop()
