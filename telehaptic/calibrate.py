@@ -23,6 +23,10 @@ CALIBRATE_DEVICES: dict[str, tuple[str, str]] = {
         "telehaptic.guidance.calibrate_camera",
         "gripper camera: intrinsics from a chessboard or the field of view, target colour model",
     ),
+    "joystick": (
+        "telehaptic.guidance.calibrate_joystick",
+        "SideWinder FF2: rest centre and noise, travel, force direction, dead-man button",
+    ),
 }
 
 
