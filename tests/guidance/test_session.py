@@ -23,6 +23,7 @@ from telehaptic.drivers import arcos
 from telehaptic.config import GuidanceSettings
 from telehaptic.guidance.session import GuidanceSession, SessionOptions, best_servo_ticks
 from telehaptic.guidance.sim_world import SimWorldConfig
+from telehaptic.recording import Recorder, read_recording
 from telehaptic.service import FaultKind, SessionFault
 from telehaptic.sim.operator import OperatorConfig
 
@@ -43,9 +44,10 @@ def wait_for(predicate, timeout_s: float = TIMEOUT_S, what: str = "condition"):
 def make_session():
     sessions: list[GuidanceSession] = []
 
-    def make(settings: GuidanceSettings | None = None, **options) -> GuidanceSession:
+    def make(settings: GuidanceSettings | None = None, recorder=None,
+             **options) -> GuidanceSession:
         session = GuidanceSession(settings or GuidanceSettings(), sim=True,
-                                  options=SessionOptions(**options))
+                                  options=SessionOptions(**options), recorder=recorder)
         sessions.append(session)
         return session
 
@@ -59,8 +61,10 @@ def arm_commands(world) -> int:
     return sum(1 for c in world.robot.commands_received() if c.code == arm_pos)
 
 
-def test_centering_then_approaching_complete_in_the_grasp_zone_without_touching(make_session):
-    session = make_session()
+def test_centering_then_approaching_complete_in_the_grasp_zone_without_touching(
+        make_session, tmp_path):
+    recorder = Recorder(tmp_path / "guidance.mcap", "guidance")
+    session = make_session(recorder=recorder)
     session.start()
     world = session.world
     assert world.robot_url.startswith("/dev/pts/")  # the arm really is behind a serial pty
@@ -99,6 +103,17 @@ def test_centering_then_approaching_complete_in_the_grasp_zone_without_touching(
     assert status["latency"]["frame_to_hid"]["p50_s"] is not None
     json.dumps(status)  # JSON-serialisable, as the status socket needs
     assert session.healthy()
+    # The time series went to MCAP with the documented schemas.
+    session.stop()
+    recorder.close()
+    recording = read_recording(tmp_path / "guidance.mcap")
+    tracker = recording.series("/tracker")
+    assert len(tracker["t_s"]) >= status["loops"]["camera"]["ticks"] - 1
+    assert {"centering", "approaching", "hold"} <= set(tracker["task_state"])
+    arm = recording.series("/arm_pose")
+    assert arm["commanded"].any() and not arm["commanded"].all()
+    assert recording.series("/joystick")["wall_offsets_di"].shape[1] == 2
+    assert {"camera", "arm"} <= set(recording.series("/loop_timing")["loop"])
 
 
 def test_target_lost_means_zero_force_at_once(make_session):
