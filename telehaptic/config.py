@@ -312,7 +312,7 @@ class GraspMasterSettings:
     mapping: str = setting("object", "motion mapping gain k_p: from the estimated stiffness "
                            "(seed eq. 4) or constant", choices=("object", "constant"))
     k_p_range: tuple[float, ...] = setting(
-        (1.0, 60.0), "[min, max] clamp of the object-based k_p (finger rad per metre of "
+        (1.0, 120.0), "[min, max] clamp of the object-based k_p (finger rad per metre of "
         "Falcon z)", unit="rad/m", length=(2,), low=0.0, low_open=True,
     )
     k_p_constant: float = setting(15.0, "k_p when mapping = \"constant\"", unit="rad/m",
@@ -378,7 +378,7 @@ class GraspSlaveSettings:
         (), "strain gain k_f of fingers 1, 2, 3 (seed eq. 6); []: the model's nominal value",
         unit="N/count", length=(0, 3), low=0.0, low_open=True,
     )
-    k_e: float = setting(0.01, "seed eq. 4 scale from the estimated stiffness (N/m, dF/dx at "
+    k_e: float = setting(0.02, "seed eq. 4 scale from the estimated stiffness (N/m, dF/dx at "
                          "5 mm when n is estimated) to k_p (rad/m)", unit="rad/N", low=0.0,
                          low_open=True)
     pre_estimation: PreEstimationSettings = section(  # noqa: RUF009 (a default_factory)

@@ -55,7 +55,7 @@ def test_defaults_need_no_file():
     assert s == Settings()
     assert s.guidance.arm_command_period_s == 0.2
     assert s.grasp.master.loop_rate_hz == 1000.0
-    assert s.grasp.master.k_p_range == (1.0, 60.0)
+    assert s.grasp.master.k_p_range == (1.0, 120.0)
     assert s.grasp.slave.pre_estimation.sample_period_s == 0.01
     assert s.recording.enabled is False
 

@@ -68,9 +68,9 @@ class PreEstimationSettings:
     touch_velocity_rad_s: float = 0.002  # slow second touch: fixes the contact angle to ~2 um
     contact_force_n: float = 0.05
     light_force_n: float = 2.0  # "contact the object slightly"
-    press_force_rates_n_s: tuple[float, ...] = (4.0, 10.0, 4.0, 10.0)
+    press_force_rates_n_s: tuple[float, ...] = (5.0, 12.0, 5.0, 12.0)
     press_velocity_range_rad_s: tuple[float, float] = (0.00075, 0.09)
-    retreat_rad: float = 0.15  # how far to open after the last press
+    retreat_rad: float = 0.08  # how far to open after the last press
     max_cycles: int = 6000  # give up (and report) after this many cycles
     # estimator; samples under min_estimation_force_n are left out: there one strain count is a
     # large relative error, which the log-domain exponent estimate would weigh heavily.
@@ -220,7 +220,7 @@ class PreEstimator:
             if angle <= target + 0.005:
                 finger.phase = FingerPhase.DONE
                 return 0.0
-            return -s.approach_velocity_rad_s / 2
+            return -s.approach_velocity_rad_s
         return 0.0
 
     def _feed_estimator(self, finger: _Finger, angle: float, force: float, time_s: float) -> None:

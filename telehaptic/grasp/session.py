@@ -169,7 +169,9 @@ class HandSlave:
             pace_s = step_s
         else:
             url = settings.hand_url
-        self.hand = barretthand.connect(url, model=settings.model, baud=38400 if sim else None)
+        # The emulator does not pace its line (fast mode): no baud switch, which costs a real
+        # hand's settling wait.
+        self.hand = barretthand.connect(url, model=settings.model)
         if settings.strain_k_f_n_per_count:  # from `telehaptic calibrate hand`
             nominal = barretthand.StrainCalibration.nominal(self.hand.model)
             zero = settings.strain_zero_counts or tuple(nominal.zero_counts.values())
@@ -226,11 +228,11 @@ class HandSlave:
 class ScriptedGrasp:
     """The simulated operator's grasp of one object, in seconds and metres."""
 
-    select_s: float = 0.15  # press F1, F2, F3 (each a toggle)
-    push_s: float = 0.4  # push the grip forward (-z): the fingers close
-    push_m: float = 0.02
-    hold_s: float = 0.2
-    release_s: float = 0.3  # back to the start: the fingers open
+    select_s: float = 0.12  # press F1, F2, F3 (each a toggle)
+    push_s: float = 0.5  # push the grip forward (-z): the fingers close
+    push_m: float = 0.025
+    hold_s: float = 0.1
+    release_s: float = 0.15  # back to the start: the fingers open
 
 
 class GraspSession:
@@ -494,8 +496,7 @@ class GraspSession:
             t += 0.04
         assert self.master is not None and self.master.sim_falcon is not None
         self.master.sim_falcon.set_hand_script(keys)
-        if self._stop.wait(t + 0.1):
-            return
+        self._stop.wait(t + 0.05)
 
     def _summary_line(self, status: dict[str, Any]) -> str:
         parts = []
