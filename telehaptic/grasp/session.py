@@ -280,6 +280,8 @@ class GraspSession:
         slave_settings = self.settings.slave
         self._stop.clear()
         self._done.clear()
+        self._results.clear()
+        self._error = None
         local = "127.0.0.1:0" if self.ephemeral_ports else None
         if self.sim or slave_settings.enabled:
             self.slave = HandSlave(slave_settings, sim=self.sim,
