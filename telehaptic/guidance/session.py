@@ -98,7 +98,7 @@ class SessionOptions:
     finish_after_hold_s: float | None = -1.0  # -1: 1 s with sim, None without
     touch_distance_m: float = 0.03  # fingers reach this far ahead of the camera
     arm_stale_s: float = 1.0  # no ARMpac for this long: the arm pose is unknown
-    overrun_storm: int = 30  # overruns within `overrun_window_s`: fault
+    overrun_storm: int = 30  # overruns (work > period) within `overrun_window_s`: fault
     overrun_window_s: float = 2.0
     world: Any = None  # a SimWorldConfig for sim runs (None: defaults)
     # `telehaptic calibrate camera --out FILE`: its intrinsics and colour model replace the
@@ -122,7 +122,8 @@ class LoopTimer:
     def __init__(self, name: str, period_s: float, window: int = 300) -> None:
         self.name, self.period_s = name, period_s
         self.ticks = 0
-        self.overruns = 0
+        self.overruns = 0  # ticks whose work alone took longer than the period
+        self.skipped = 0  # ticks that ended after the next was due (work + device wait)
         self.lateness_last_s = self.lateness_max_s = 0.0
         self.work_last_s = self.work_max_s = 0.0
         self.period_last_s = math.nan
@@ -164,6 +165,7 @@ class LoopTimer:
             "lateness_last_s": self.lateness_last_s,
             "lateness_max_s": self.lateness_max_s,
             "overruns": self.overruns,
+            "skipped": self.skipped,
             "work_last_s": self.work_last_s,
             "work_mean_s": _number(float(np.mean(works))),
             "work_p99_s": _number(float(np.percentile(works, 99))),
@@ -381,7 +383,7 @@ class GuidanceSession:
                 f"{'held' if a['completed'] else 'no'}, touched "
                 f"{'yes' if a['touched'] else 'no'}; camera "
                 f"{cam['rate_hz'] or 0:.1f} Hz, late max {cam['lateness_max_s'] * 1e3:.1f} ms, "
-                f"overruns {cam['overruns']}"
+                f"overruns {cam['overruns']}, skipped {cam['skipped']}"
             )
             if self._fault is not None:
                 status["fault"] = dict(self._fault)
@@ -550,20 +552,24 @@ class GuidanceSession:
             started = time.monotonic()
             waited_s = body() or 0.0  # time spent waiting on a device (a frame), not working
             finished = time.monotonic()
-            timer.record(started, due, finished - started - waited_s)
+            work_s = finished - started - waited_s
+            timer.record(started, due, work_s)
             if self_paced:  # the device's own blocking read sets the pace
                 due = finished
-                continue
-            due += period_s
-            if finished > due:  # the work outran its period: skip, do not queue ticks
+            else:
+                due += period_s
+                if finished > due:  # the tick outran its period: skip, do not queue ticks
+                    timer.skipped += 1
+                    due = finished
+            if work_s > period_s:  # our own work (not the device's wait) took too long
                 timer.overrun(finished)
-                due = finished
                 storm = timer.recent_overruns(finished, self.options.overrun_window_s)
                 if storm >= self.options.overrun_storm and self._fault is None:
                     self._fault = {"kind": "overrun_storm", "recoverable": True,
                                    "detail": f"{timer.name} loop: {storm} overruns in "
                                    f"{self.options.overrun_window_s:g} s"}
-            self._stop.wait(max(0.0, due - time.monotonic()))
+            if not self_paced:
+                self._stop.wait(max(0.0, due - time.monotonic()))
 
     def _camera_loop(self) -> None:
         self._paced(self.camera_period_s, self.camera_timer, self._camera_tick,

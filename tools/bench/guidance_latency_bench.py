@@ -108,7 +108,7 @@ def main() -> int:
     for loop, t in status["loops"].items():
         print(f"  {loop} loop: {t['rate_hz'] or 0:.2f} Hz, work mean {t['work_mean_s'] * 1e3:.2f}"
               f" ms, p99 {t['work_p99_s'] * 1e3:.2f} ms, late max {t['lateness_max_s'] * 1e3:.1f}"
-              f" ms, overruns {t['overruns']}/{t['ticks']}")
+              f" ms, overruns {t['overruns']}, skipped {t['skipped']} of {t['ticks']} ticks")
     c, a = status["centering"], status["approaching"]
     print(f"  tasks: centred {c['completed']} in {c['time_s']} s, approach held "
           f"{a['completed']}, touched {a['touched']}, final distance {a['final_distance_m']}")
