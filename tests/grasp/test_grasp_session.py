@@ -36,6 +36,18 @@ def grasp_settings(master_peer: str | None = None, slave_peer: str | None = None
     return settings_from_mapping({"grasp": {"master": master, "slave": slave}}).grasp
 
 
+def relayed_settings(relay: UdpRelay, master_port: int, slave_port: int):
+    """Master and slave each talking to their side of the relay."""
+    a_host, a_port = relay.a_address
+    b_host, b_port = relay.b_address
+    return settings_from_mapping({"grasp": {
+        "master": {"local_address": f"127.0.0.1:{master_port}",
+                   "peer_address": f"{a_host}:{a_port}"},
+        "slave": {"local_address": f"127.0.0.1:{slave_port}",
+                  "peer_address": f"{b_host}:{b_port}"},
+    }}).grasp
+
+
 def run_until_done(session: GraspSession, timeout_s: float = 60.0) -> dict:
     session.start()
     try:
@@ -105,14 +117,7 @@ def _watch_master(session: GraspSession, stop: threading.Event, samples: list) -
 def test_link_loss_mid_grasp_stops_the_hand_and_zeroes_force_then_recovers():
     master_port, slave_port = free_udp_port(), free_udp_port()
     with UdpRelay(("127.0.0.1", master_port), ("127.0.0.1", slave_port)) as relay:
-        a_host, a_port = relay.a_address
-        b_host, b_port = relay.b_address
-        settings = settings_from_mapping({"grasp": {
-            "master": {"local_address": f"127.0.0.1:{master_port}",
-                       "peer_address": f"{a_host}:{a_port}"},
-            "slave": {"local_address": f"127.0.0.1:{slave_port}",
-                      "peer_address": f"{b_host}:{b_port}"},
-        }}).grasp
+        settings = relayed_settings(relay, master_port, slave_port)
         script = ScriptedGrasp(push_s=1.0, hold_s=1.5, release_s=0.5)
         session = GraspSession(settings, sim=True, objects=("tennis_ball",), script=script,
                                ephemeral_ports=False)
@@ -158,14 +163,7 @@ def test_impaired_link_keeps_the_master_at_1khz_and_force_continuous():
     master_port, slave_port = free_udp_port(), free_udp_port()
     with UdpRelay(("127.0.0.1", master_port), ("127.0.0.1", slave_port), impairment,
                   seed=3) as relay:
-        a_host, a_port = relay.a_address
-        b_host, b_port = relay.b_address
-        settings = settings_from_mapping({"grasp": {
-            "master": {"local_address": f"127.0.0.1:{master_port}",
-                       "peer_address": f"{a_host}:{a_port}"},
-            "slave": {"local_address": f"127.0.0.1:{slave_port}",
-                      "peer_address": f"{b_host}:{b_port}"},
-        }}).grasp
+        settings = relayed_settings(relay, master_port, slave_port)
         session = GraspSession(settings, sim=True, objects=("tennis_ball", "rubber"),
                                ephemeral_ports=False)
         samples: list = []
