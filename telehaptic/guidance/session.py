@@ -92,12 +92,10 @@ class SessionOptions:
     base_speed_m_s: float = 0.2  # at full stick
     base_turn_rad_s: float = 0.5
     base_dead_zone: float = 0.1  # of full stick travel
-    saturation_px: float = 1e5
     # Done (the supervisor stops the session) once the approach has held this long; None:
     # never (a real operator goes on). Default: only in --sim runs.
     finish_after_hold_s: float | None = -1.0  # -1: 1 s with sim, None without
     touch_distance_m: float = 0.03  # fingers reach this far ahead of the camera
-    arm_stale_s: float = 1.0  # no ARMpac for this long: the arm pose is unknown
     overrun_storm: int = 30  # overruns (work > period) within `overrun_window_s`: fault
     overrun_window_s: float = 2.0
     world: Any = None  # a SimWorldConfig for sim runs (None: defaults)
@@ -232,6 +230,9 @@ class GuidanceSession:
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._held = threading.Event()  # safe state: no output until start()
+        # Held by every device output and by safe_state(): once safe_state() returns, no loop
+        # is half-way through sending a wall or an arm command it decided on before.
+        self._output_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
         self._error: BaseException | None = None
         self._fault: dict[str, Any] | None = None
@@ -311,6 +312,21 @@ class GuidanceSession:
     def safe_state(self) -> None:
         """Zero joystick forces and stop effects, stop the base and the arm; stay so."""
         self._held.set()
+        # Wait for an output in flight (bounded: a hung device must not hang the supervisor).
+        locked = self._output_lock.acquire(timeout=2.0)
+        try:
+            self._make_safe()
+        finally:
+            if locked:
+                self._output_lock.release()
+
+    @contextlib.contextmanager
+    def _output(self):
+        """`with self._output() as allowed:` device output only while not held safe."""
+        with self._output_lock:
+            yield not self._held.is_set()
+
+    def _make_safe(self) -> None:
         problems = []
         joystick, robot = self.joystick, self.robot
         if joystick is not None:
@@ -599,17 +615,19 @@ class GuidanceSession:
             self._update_record(out)
         if self.recorder is not None:
             self._record_frame(out, stick, buttons)
-        if self._held.is_set():
-            return frame_at - read_from
         push = not out.lost and self._mode in ("lateral", "approach")
-        if push:
-            self.joystick.set_spring_walls(to_condition(out.x_wall), to_condition(out.y_wall))
-            self._forces_on = True
-            self.latency_s.append(time.perf_counter() - frame_at)
-        elif self._forces_on:
-            self.joystick.zero_forces()
-            self._forces_on = False
-            self.latency_s.append(time.perf_counter() - frame_at)
+        with self._output() as allowed:
+            if not allowed:
+                return frame_at - read_from
+            if push:
+                self.joystick.set_spring_walls(to_condition(out.x_wall),
+                                               to_condition(out.y_wall))
+                self._forces_on = True
+                self.latency_s.append(time.perf_counter() - frame_at)
+            elif self._forces_on:
+                self.joystick.zero_forces()
+                self._forces_on = False
+                self.latency_s.append(time.perf_counter() - frame_at)
         return frame_at - read_from
 
     def _button(self, number: int) -> bool:
@@ -706,11 +724,15 @@ class GuidanceSession:
                 self._target_m = target
                 q_from = self._q_command.copy()
         if mode == "base":
-            self._drive_base(stick)
+            with self._output() as allowed:
+                if allowed:
+                    self._drive_base(stick)
             return
         if self._base_moving:
-            self.robot.stop()
-            self._base_moving = False
+            with self._output() as allowed:
+                if allowed:
+                    self.robot.stop()
+                    self._base_moving = False
         if mode not in ("lateral", "approach"):
             return  # dead-man released: the arm holds where it is
         p_from, r_from = self.kinematics.forward(q_from)
@@ -730,9 +752,12 @@ class GuidanceSession:
         arm = self.robot.arm
         ticks, degrees = best_servo_ticks(self.kinematics, q, arm.info.joints, view_m)
         if ticks != self._arm_sent_ticks:
-            arm.set_joint_positions_deg(degrees)
-            self._arm_sent_ticks = ticks
-            self.commands_sent += 1
+            with self._output() as allowed:
+                if not allowed:
+                    return
+                arm.set_joint_positions_deg(degrees)
+                self._arm_sent_ticks = ticks
+                self.commands_sent += 1
             if self.recorder is not None:
                 self._record_arm(np.radians(degrees), commanded=True)
         if self.recorder is not None:
