@@ -27,6 +27,10 @@ CALIBRATE_DEVICES: dict[str, tuple[str, str]] = {
         "telehaptic.guidance.calibrate_joystick",
         "SideWinder FF2: rest centre and noise, travel, force direction, dead-man button",
     ),
+    "arm": (
+        "telehaptic.guidance.calibrate_arm",
+        "Pioneer Arm: servo table, power/init/check, home, the guidance ready pose, servo speed",
+    ),
 }
 
 
