@@ -94,7 +94,7 @@ class SessionOptions:
     base_dead_zone: float = 0.1  # of full stick travel
     # Done (the supervisor stops the session) once the approach has held this long; None:
     # never (a real operator goes on). Default: only in --sim runs.
-    finish_after_hold_s: float | None = -1.0  # -1: 1 s with sim, None without
+    finish_after_hold_s: float | None = -1.0  # -1: 0.5 s with sim, None without
     touch_distance_m: float = 0.03  # fingers reach this far ahead of the camera
     overrun_storm: int = 30  # overruns (work > period) within `overrun_window_s`: fault
     overrun_window_s: float = 2.0
@@ -206,7 +206,7 @@ class GuidanceSession:
         self.name = name
         self.log = log
         self.recorder = recorder
-        self.finish_after_hold_s = (1.0 if sim else None) if o.finish_after_hold_s == -1.0 \
+        self.finish_after_hold_s = (0.5 if sim else None) if o.finish_after_hold_s == -1.0 \
             else o.finish_after_hold_s
         self.calibration = None
         if o.camera_calibration is not None:
