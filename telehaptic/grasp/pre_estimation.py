@@ -37,11 +37,11 @@ __all__ = [
 
 
 def fine_velocity_config(motors: tuple[int, ...] = (1, 2, 3, 4)):
-    """RealTime fields for the pre-contact: velocity with LCVC = 1 (the finest velocity step),
-    absolute positions and strain back; slow presses need the resolution more than the speed."""
+    """RealTime fields for the pre-contact: velocity with LCVC = 2 (a fine velocity step with
+    enough range for a sponge), absolute positions and strain back."""
     from telehaptic.drivers.barretthand import LoopFields, RealTimeConfig
 
-    fields = {m: LoopFields(velocity=True, velocity_coefficient=1, strain=m != 4,
+    fields = {m: LoopFields(velocity=True, velocity_coefficient=2, strain=m != 4,
                             absolute_position=True) for m in motors}
     return RealTimeConfig(motors, fields)
 
@@ -62,14 +62,14 @@ def stiffness_at_force_n_per_m(k: float, n: float, force_n: float) -> float:
 @dataclass(frozen=True)
 class PreEstimationSettings:
     fingertip_lever_m: float = 0.12  # joint to fingertip; x = L (sin theta - sin theta_contact)
-    # Velocities suit a RealTime loop with LCVC = 1 (`fine_velocity_config`): on the BH8-280 that
-    # resolves 1/16 count per ms (7.5e-4 rad/s) up to about 0.095 rad/s.
-    approach_velocity_rad_s: float = 0.09
-    touch_velocity_rad_s: float = 0.002  # slow second touch: fixes the contact angle to ~2 um
+    # Velocities suit a RealTime loop with LCVC = 2 (`fine_velocity_config`): on the BH8-280 that
+    # resolves 1/8 count per ms (1.5e-3 rad/s) up to about 0.19 rad/s.
+    approach_velocity_rad_s: float = 0.18
+    touch_velocity_rad_s: float = 0.003  # slow second touch: fixes the contact angle to ~4 um
     contact_force_n: float = 0.05
     light_force_n: float = 2.0  # "contact the object slightly"
-    press_force_rates_n_s: tuple[float, ...] = (5.0, 12.0, 5.0, 12.0)
-    press_velocity_range_rad_s: tuple[float, float] = (0.00075, 0.09)
+    press_force_rates_n_s: tuple[float, ...] = (5.0, 12.0, 5.0)
+    press_velocity_range_rad_s: tuple[float, float] = (0.0015, 0.18)
     retreat_rad: float = 0.08  # how far to open after the last press
     max_cycles: int = 6000  # give up (and report) after this many cycles
     # estimator; samples under min_estimation_force_n are left out: there one strain count is a

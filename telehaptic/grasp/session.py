@@ -27,6 +27,7 @@ FALCON_BUTTONS = {"none": 0, "plus": 0x1, "forward": 0x2, "centre": 0x4, "minus"
 # Default grip-button toggles (falcon_loop.hpp): minus -> F1, centre -> F2, plus -> F3.
 SELECT_FINGERS = (0x8, 0x4, 0x1)
 WORKSPACE_CENTRE_M = (0.0, 0.0, 0.11)
+SIM_PRE_SHAPE_RAD = 0.1
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -180,6 +181,10 @@ class HandSlave:
                 dict(zip((1, 2, 3), settings.strain_k_f_n_per_count, strict=True)))
         self.hand.initialize()
         self.hand.open_fingers()
+        if sim:
+            # Start the fingers pre-shaped 0.1 rad closed (inside every seed object's contact
+            # angle, 0.125 rad and up): the pre-contact then spends its time on the object.
+            self.hand.move_to_angle((1, 2, 3), SIM_PRE_SHAPE_RAD)
         self.slave = GraspSlave(self.hand, self.endpoint, settings=estimation, clock=clock,
                                 pace_s=pace_s)
         self.thread: threading.Thread | None = None
@@ -231,7 +236,7 @@ class ScriptedGrasp:
     select_s: float = 0.12  # press F1, F2, F3 (each a toggle)
     push_s: float = 0.5  # push the grip forward (-z): the fingers close
     push_m: float = 0.025
-    hold_s: float = 0.1
+    hold_s: float = 0.05
     release_s: float = 0.15  # back to the start: the fingers open
 
 

@@ -36,6 +36,7 @@ __all__ = ["GraspRecord", "GraspSlave", "SlavePhase"]
 
 FINGERS = (1, 2, 3)
 SPREAD = 4
+LINK_MIN_INTERVAL_S = 0.002
 
 
 class SlavePhase(enum.IntEnum):
@@ -105,6 +106,8 @@ class GraspSlave:
         self._object_name: str | None = None
         self._grasp_start_sums: list[float] | None = None
         self._recent: deque[tuple[dict, float]] = deque(maxlen=5)
+        self._last_exchange_s = 0.0
+        self._last_command = None
         self._lock = threading.Lock()
 
     # ---- control from other threads -------------------------------------------------------
@@ -210,15 +213,23 @@ class GraspSlave:
             loop.cycle(still)
 
     def _exchange_link(self, feedback):
-        """Feedback out, the newest master command in (None before the first)."""
+        """Feedback out, the newest master command in (None before the first).
+
+        At most one exchange per `LINK_MIN_INTERVAL_S`: a real hand cycles every few ms anyway;
+        the emulator's fast mode cycles far faster than the link needs.
+        """
         self.cycles += 1
         self.last_feedback = feedback
-        self.endpoint.poll()
-        self._send_feedback(feedback)
+        now = time.monotonic()
+        if now - self._last_exchange_s >= LINK_MIN_INTERVAL_S:
+            self._last_exchange_s = now
+            self.endpoint.poll()
+            self._send_feedback(feedback)
+            packet = self.endpoint.latest()
+            self._last_command = packet.command if packet is not None else None
         if self.on_cycle is not None:
             self.on_cycle(self)
-        packet = self.endpoint.latest()
-        return packet.command if packet is not None else None
+        return self._last_command
 
     def _grasp_step(self, feedback, command, record: GraspRecord,
                     now_s: float) -> dict[int, float]:
