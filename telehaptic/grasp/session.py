@@ -120,6 +120,7 @@ class FalconMaster:
         return {
             "loop": stats,
             "homed": snapshot["homed"],
+            "comm_fault": snapshot["comm_fault"],
             "selection": snapshot["selection"],
             "force_n": snapshot["force_n"],
             "k_p": snapshot["k_p"],
@@ -334,11 +335,12 @@ class GraspSession:
             return False
         if self.slave is not None and self.slave.slave.fault is not None:
             return False
-        if self.master is not None:
-            stats = self.master.loop.stats()
-            if stats.get("ticks", 1) > 2000 and stats.get("overruns", 0) > 0.05 * stats["ticks"]:
-                return False
-        return True
+        return not (self.master is not None and self._overrun_storm(self.master.loop.stats()))
+
+    @staticmethod
+    def _overrun_storm(stats: dict[str, Any]) -> bool:
+        """More than 20 % of the ticks late, once the loop has run for 2 s."""
+        return stats["ticks"] > 2000 and stats["overruns"] > 0.2 * stats["ticks"]
 
     def status(self) -> dict[str, Any]:
         out: dict[str, Any] = {"done": self._done.is_set()}
@@ -351,8 +353,18 @@ class GraspSession:
             out["fault"] = {"kind": "exception", "detail": repr(self._error),
                             "recoverable": False}
         elif self.slave is not None and self.slave.slave.fault is not None:
-            out["fault"] = {"kind": "device", "detail": repr(self.slave.slave.fault),
+            out["fault"] = {"kind": "device_lost",
+                            "detail": f"BarrettHand: {self.slave.slave.fault!r}",
                             "recoverable": True}
+        elif self.master is not None and out["master"]["comm_fault"]:
+            # The loop already renders zero force; the supervisor restarts us on a fresh device.
+            out["fault"] = {"kind": "device_lost", "detail": "the Falcon stopped answering",
+                            "recoverable": True}
+        elif self.master is not None and self._overrun_storm(out["master"]["loop"]):
+            loop = out["master"]["loop"]
+            out["fault"] = {"kind": "overrun_storm",
+                            "detail": f"Falcon loop: {loop['overruns']} overruns in "
+                                      f"{loop['ticks']} ticks", "recoverable": True}
         out["summary"] = self._summary_line(out)
         if self._done.is_set():
             out["result"] = self.result()

@@ -59,3 +59,30 @@ def test_hand_unplugged_mid_grasp_is_made_safe_and_the_session_restarts():
     # Nothing left running: the loop and the slave thread are gone.
     assert not session.master.loop.running
     assert session.slave.thread is not None and not session.slave.thread.is_alive()
+
+
+def test_falcon_comm_fault_and_overrun_storm_are_reported_as_session_faults():
+    # The Falcon loop itself zeroes force on a comm fault (tests/core/test_falcon_loop.py); here:
+    # the session turns it, and an overrun storm, into faults the supervisor acts on.
+    session = GraspSession(Settings().grasp, sim=True, objects=("sponge",))
+    session.start()
+    try:
+        assert "fault" not in session.status()
+        real_status = session.master.status
+
+        def patched(**changes):
+            def status():
+                out = real_status()
+                for key, value in changes.items():
+                    out[key] = value if key != "loop" else {**out["loop"], **value}
+                return out
+            return status
+
+        session.master.status = patched(comm_fault=True)
+        fault = session.status()["fault"]
+        assert fault["kind"] == "device_lost" and "Falcon" in fault["detail"]
+        session.master.status = patched(loop={"ticks": 5000, "overruns": 2000})
+        fault = session.status()["fault"]
+        assert fault["kind"] == "overrun_storm" and "2000 overruns" in fault["detail"]
+    finally:
+        session.stop()
