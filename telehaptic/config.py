@@ -246,6 +246,9 @@ class GuidanceSettings:
                                     low=1.0, high=240.0)
     camera_fov_deg: float = setting(60.0, "camera horizontal field of view", unit="deg",
                                     low=1.0, high=179.0)
+    camera_calibration_file: str = setting(
+        "", "camera calibration JSON written by `telehaptic calibrate camera` (intrinsics, "
+        "target colour); empty: intrinsics from camera_fov_deg")
     target_size_m: float = setting(0.05, "target object's width, for its distance from its "
                                    "image size", unit="m", low=0.0, low_open=True, high=2.0)
     target_tracker: str = setting("colour", "how the target is found: an HSV colour box, or the "

@@ -71,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object-width-m", type=float, help="the target's known width, m")
     parser.add_argument("--out", help="write the calibration JSON here")
     parser.add_argument("--json", action="store_true", help="print the calibration as JSON")
+    parser.add_argument("--config", metavar="FILE",
+                        help="point [guidance] camera_calibration_file (and the image size) of "
+                        "this config at the --out file")
 
 
 def _sim_views(width: int, height: int, pattern: tuple[int, int], square_m: float):
@@ -180,9 +183,19 @@ def _run(args: argparse.Namespace) -> int:
         if not args.object_width_m > 0:
             raise CalibrationError(f"object width must be positive, got {args.object_width_m} m")
         calibration.object_width_m = args.object_width_m
+    if args.config and not args.out:
+        raise CalibrationError("--config needs --out: the config points at the calibration file")
     if args.out:
         calibration.save(args.out)
     k = calibration.intrinsics
+    if args.config:
+        from pathlib import Path
+
+        from telehaptic.config import update_config_file
+
+        update_config_file(args.config, "guidance", {
+            "camera_calibration_file": str(Path(args.out).resolve()),
+            "camera_width_px": k.width_px, "camera_height_px": k.height_px})
     if args.json:
         print(json.dumps(calibration.to_dict(), indent=2))
     else:
@@ -194,4 +207,6 @@ def _run(args: argparse.Namespace) -> int:
             print(f"colour model: {calibration.colour_model.to_dict()}")
         if args.out:
             print(f"wrote {args.out}")
+        if args.config:
+            print(f"{args.config}: [guidance] camera_calibration_file = {args.out}")
     return 0

@@ -209,16 +209,17 @@ class GuidanceSession:
         self.finish_after_hold_s = (0.5 if sim else None) if o.finish_after_hold_s == -1.0 \
             else o.finish_after_hold_s
         self.calibration = None
-        if o.camera_calibration is not None:
+        calibration_path = o.camera_calibration or settings.camera_calibration_file or None
+        if calibration_path is not None:
             from telehaptic.guidance.calibration import CameraCalibration
 
-            self.calibration = CameraCalibration.load(o.camera_calibration)
+            self.calibration = CameraCalibration.load(calibration_path)
         self.intrinsics = (self.calibration.intrinsics if self.calibration is not None
                            else intrinsics_from_settings(settings))
         if (self.intrinsics.width_px, self.intrinsics.height_px) != (
                 settings.camera_width_px, settings.camera_height_px):
             raise ValueError(
-                f"camera calibration {o.camera_calibration} is for "
+                f"camera calibration {calibration_path} is for "
                 f"{self.intrinsics.width_px}x{self.intrinsics.height_px}, but [guidance] "
                 f"captures {settings.camera_width_px}x{settings.camera_height_px}")
         self.camera_period_s = 1.0 / settings.camera_rate_hz

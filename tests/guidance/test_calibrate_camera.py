@@ -100,3 +100,26 @@ def test_errors_are_named_and_exit_2(argv, message, capsys):
 def test_malformed_arguments_are_rejected_by_the_parser(argv):
     with pytest.raises(SystemExit):
         run([*argv, "--fov", "54"])
+
+
+def test_calibration_written_into_the_config_is_used_by_the_session(tmp_path):
+    from telehaptic.cli import main as cli_main
+    from telehaptic.config import load_settings
+    from telehaptic.guidance.session import GuidanceSession
+
+    out, config = tmp_path / "camera.json", tmp_path / "telehaptic.toml"
+    assert cli_main(["calibrate", "camera", "--sim", "--chessboard", "8x6", "--out", str(out),
+                     "--config", str(config)]) == 0
+    settings = load_settings(config)
+    assert settings.guidance.camera_calibration_file == str(out.resolve())
+    session = GuidanceSession(settings.guidance, sim=True)
+    assert session.calibration is not None
+    assert session.intrinsics.fx_px == pytest.approx(session.calibration.intrinsics.fx_px)
+
+
+def test_config_without_out_is_refused(tmp_path, capsys):
+    from telehaptic.cli import main as cli_main
+
+    code = cli_main(["calibrate", "camera", "--fov", "54", "--config", str(tmp_path / "c.toml")])
+    assert code != 0
+    assert "--config needs --out" in capsys.readouterr().err
