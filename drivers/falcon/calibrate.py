@@ -51,6 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rest-s", type=float, default=0.5, help="rest sampling time (default 0.5)"
     )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument(
+        "--config", metavar="FILE",
+        help="write the port and firmware that worked into [grasp.master] of this config "
+        "(not with --sim: its pty and stand-in image are gone afterwards)",
+    )
 
 
 def calibrate(
@@ -140,6 +145,18 @@ def main(args: argparse.Namespace) -> int:
             stand_in.close()
         if emulator is not None:
             emulator.close()
+    if args.config:
+        if emulator is not None:
+            say("--sim: nothing written to the config (the emulator's pty and stand-in image "
+                "do not outlive this command)")
+        else:
+            from telehaptic.config import update_config_file
+
+            values = {"falcon_url": result.port}
+            if firmware is not None:
+                values["firmware_path"] = str(Path(firmware).resolve())
+            update_config_file(args.config, "grasp.master", values)
+            say(f"{args.config}: [grasp.master] {', '.join(values)} written")
     if args.json:
         print(json.dumps(asdict(result)))
     else:

@@ -113,3 +113,22 @@ def test_calibrate_with_a_wrong_size_file(tmp_path: Path, capsys) -> None:
     args = parse("telehaptic.drivers.falcon.calibrate", ["--sim", "--firmware", str(bad)])
     assert calibrate.main(args) == 1
     assert "is 10 bytes" in capsys.readouterr().err
+
+
+def test_calibrate_writes_the_working_port_and_firmware_into_the_config(tmp_path):
+    from telehaptic.drivers.falcon.firmware import FIRMWARE_BYTES
+    from telehaptic.drivers.falcon.sim import SimFalconPty
+
+    from telehaptic.cli import main as cli_main
+    from telehaptic.config import load_settings
+
+    firmware = tmp_path / "nvent.bin"
+    firmware.write_bytes(bytes(i * 7 % 256 for i in range(FIRMWARE_BYTES)))
+    config = tmp_path / "telehaptic.toml"
+    with SimFalconPty(cold=True) as falcon:  # a cold Falcon on a real pty, as if plugged in
+        assert cli_main(["calibrate", "falcon", "--port", falcon.path, "--firmware",
+                         str(firmware), "--config", str(config), "--json"]) == 0
+        port = falcon.path
+    master = load_settings(config).grasp.master
+    assert master.falcon_url == port
+    assert master.firmware_path == str(firmware.resolve())
