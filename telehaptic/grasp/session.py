@@ -46,7 +46,7 @@ class FalconMaster:
     """The master side: Falcon loop + grasp-feedback law + link hook."""
 
     def __init__(self, settings, *, sim: bool, local_address: str | None = None,
-                 peer_address: str | None = None) -> None:
+                 peer_address: str | None = None, over_pty: bool = False) -> None:
         from telehaptic.core import (
             FalconLoop,
             ForceLawConfig,
@@ -71,14 +71,22 @@ class FalconMaster:
         options = dict(period_s=1.0 / settings.loop_rate_hz, max_force_n=settings.force_limit_n,
                        k_p=k_p_min, spread_k_p=k_p_min)
         self.sim_falcon = None
+        self.sim_pty = None
         self.falcon = None
-        if sim:
+        if sim and not over_pty:
             self.sim_falcon = SimFalcon()
             self.loop = FalconLoop.with_sim(self.sim_falcon, **options)
         else:
             from telehaptic.drivers.falcon import Falcon
 
-            self.falcon = Falcon.open(settings.falcon_url)
+            url = settings.falcon_url
+            if sim:  # the driver's whole hardware path, against the emulator on a pty
+                from telehaptic.drivers.falcon.sim import SimFalconPty
+
+                self.sim_pty = SimFalconPty(cold=False)
+                self.sim_falcon = self.sim_pty.sim
+                url = self.sim_pty.path
+            self.falcon = Falcon.open(url)
             if not self.falcon.firmware_loaded():
                 if not settings.firmware_path:
                     raise RuntimeError(
@@ -87,7 +95,9 @@ class FalconMaster:
                     )
                 self.falcon.load_firmware(settings.firmware_path)
             self.falcon.home(timeout_s=60.0)
-            self.loop = FalconLoop.with_fd(self.falcon.fileno(), **options)
+            # The loop is built here rather than by Falcon.start_loop so that the link hook is
+            # attached before it starts.
+            self.loop = FalconLoop.with_fd(self.falcon.port.fileno(), **options)
         self.loop.add_hook(self.link)
         law = ForceLawConfig()
         law.kind = ForceLawKind.GRASP_FEEDBACK
@@ -110,7 +120,10 @@ class FalconMaster:
     def stop(self) -> None:
         self.loop.stop()
         if self.falcon is not None:
-            self.falcon.close()
+            with contextlib.suppress(OSError):  # a pulled cable has nothing left to close
+                self.falcon.close()
+        if self.sim_pty is not None:
+            self.sim_pty.close()
 
     def status(self) -> dict[str, Any]:
         snapshot = self.loop.snapshot()
@@ -249,7 +262,8 @@ class GraspSession:
     def __init__(self, settings, *, sim: bool, log=None, recorder=None,
                  objects: tuple[str, ...] | None = None,
                  script: ScriptedGrasp | None = None,
-                 ephemeral_ports: bool | None = None) -> None:
+                 ephemeral_ports: bool | None = None,
+                 falcon_over_pty: bool = False) -> None:
         self.settings = settings
         self.sim = sim
         self.log = log
@@ -258,6 +272,9 @@ class GraspSession:
         # --sim binds both ends to free loopback ports (so that a sim never collides with a
         # daemon or another sim); tests that put a relay in between pass False.
         self.ephemeral_ports = sim if ephemeral_ports is None else ephemeral_ports
+        # --sim with the Falcon on a pty: the driver's hardware path (open, firmware check,
+        # homing, the loop on the fd) against the emulator, instead of the in-process channel.
+        self.falcon_over_pty = falcon_over_pty
         if objects is None:
             from telehaptic.drivers.barretthand import OBJECTS
 
@@ -298,7 +315,7 @@ class GraspSession:
             peer = (f"127.0.0.1:{self.slave.endpoint.local_port}"
                     if self.ephemeral_ports and self.slave is not None else None)
             self.master = FalconMaster(master_settings, sim=self.sim, local_address=local,
-                                       peer_address=peer)
+                                       peer_address=peer, over_pty=self.falcon_over_pty)
             if self.ephemeral_ports and self.slave is not None:
                 self.slave.endpoint.set_peer("127.0.0.1", self.master.link.local_port)
             self.master.start()

@@ -86,3 +86,42 @@ def test_falcon_comm_fault_and_overrun_storm_are_reported_as_session_faults():
         assert fault["kind"] == "overrun_storm" and "2000 overruns" in fault["detail"]
     finally:
         session.stop()
+
+
+def test_falcon_unplugged_mid_grasp_zeroes_force_and_the_session_restarts():
+    # The Falcon on a pty through the driver's hardware path; the pty's far end goes away.
+    session = GraspSession(Settings().grasp, sim=True, objects=("tennis_ball",) * 50,
+                           falcon_over_pty=True)
+    log_stream = io.StringIO()
+    settings = ServiceSettings(supervise_period_s=0.01, restart_backoff_initial_s=0.05,
+                               restart_backoff_max_s=0.2, stop_timeout_s=5.0)
+    service = Service([session], settings, StructuredLog(log_stream), Notifier(environ={}))
+    result = {}
+    runner = threading.Thread(target=lambda: result.setdefault("code", service.run()))
+    runner.start()
+    try:
+        deadline = time.monotonic() + 30
+        while not (session.master and session.master.loop.snapshot()["force_n"][2] > 0.5):
+            assert time.monotonic() < deadline, "never felt a grasp"
+            time.sleep(0.002)
+        first_master = session.master
+        unplugged_at = time.monotonic()
+        first_master.sim_pty.close()  # the USB cable pulled
+        while first_master.loop.running and \
+                first_master.loop.snapshot()["force_n"] != (0.0, 0.0, 0.0):
+            assert time.monotonic() - unplugged_at < SAFE_WITHIN_S
+            time.sleep(0.002)
+        while "Falcon stopped answering" not in log_stream.getvalue():
+            assert time.monotonic() - unplugged_at < 5.0, log_stream.getvalue()[-2000:]
+            time.sleep(0.01)
+        while not (session.master is not first_master and session.slave
+                   and session.slave.slave.phase.name == "GRASPING"):
+            assert time.monotonic() < deadline + 30, log_stream.getvalue()[-2000:]
+            time.sleep(0.01)
+    finally:
+        service.request_stop("test done")
+        runner.join(timeout=30)
+    log = log_stream.getvalue()
+    assert result.get("code") == 0, log[-2000:]
+    assert "kind=device_lost" in log
+    assert not session.master.loop.running

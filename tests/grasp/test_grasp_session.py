@@ -218,3 +218,12 @@ def test_the_session_records_falcon_hand_and_estimates_to_mcap(tmp_path):
     assert sorted(estimates["finger"].tolist()) == [1, 2, 3]
     assert (estimates["stiffness_n_per_m"] > 0).all()
     assert [e["object"] for e in recording.events("object_estimated")] == ["foam"]
+
+
+def test_falcon_over_a_pty_runs_the_driver_hardware_path():
+    # open, firmware check, homing, the C++ loop on the tty fd: what runs on the robot laptop.
+    result = run_until_done(GraspSession(grasp_settings(), sim=True,
+                                         objects=("sponge", "tin_box"), falcon_over_pty=True))
+    k_p = {o["name"]: o["k_p"] for o in result["objects"]}
+    assert k_p["tin_box"] > 10 * k_p["sponge"]
+    assert result["master_loop"]["ticks"] > 1000
