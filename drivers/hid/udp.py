@@ -168,6 +168,14 @@ class UdpHidServer:
         self._thread.start()
         return self
 
+    def stop(self) -> None:
+        """Stop serving and close the port (to a client: the device was unplugged)."""
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self._sock.close()
+
     def _serve(self) -> None:
         while self._running:
             ready, _, _ = select.select([self._sock], [], [], 0.002)
