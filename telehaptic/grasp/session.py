@@ -68,8 +68,10 @@ class FalconMaster:
             timeout_s=settings.link_timeout_s, k_p_min=k_p_min, k_p_max=k_p_max,
             dead_man_button=FALCON_BUTTONS[settings.deadman_button],
         )
-        options = dict(period_s=1.0 / settings.loop_rate_hz, max_force_n=settings.force_limit_n,
-                       k_p=k_p_min, spread_k_p=k_p_min)
+        period_s = 1.0 / settings.loop_rate_hz
+        # The loop waits at most 0.6 ms for the device's reply, and never most of a period.
+        options = dict(period_s=period_s, reply_wait_s=min(0.0006, 0.6 * period_s),
+                       max_force_n=settings.force_limit_n, k_p=k_p_min, spread_k_p=k_p_min)
         self.sim_falcon = None
         self.sim_pty = None
         self.falcon = None

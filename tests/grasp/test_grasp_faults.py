@@ -125,3 +125,4 @@ def test_falcon_unplugged_mid_grasp_zeroes_force_and_the_session_restarts():
     assert result.get("code") == 0, log[-2000:]
     assert "kind=device_lost" in log
     assert not session.master.loop.running
+
