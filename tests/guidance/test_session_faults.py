@@ -8,15 +8,12 @@ a fresh emulated world, and an orderly stop leaves nothing running.
 
 from __future__ import annotations
 
-import io
 import threading
-import time
 
 import pytest
 
-from telehaptic.config import ServiceSettings, Settings
+from telehaptic.config import Settings
 from telehaptic.guidance.session import GuidanceSession
-from telehaptic.service import Notifier, Service, StructuredLog
 
 SAFE_WITHIN_S = 2.5  # stated bound: device lost -> joystick walls off (ARCOS lost-link 2 s)
 
@@ -35,39 +32,20 @@ def unplug_joystick(world) -> bool:
 
 
 @pytest.mark.parametrize("unplug", [unplug_robot, unplug_joystick])
-def test_device_unplugged_under_the_service_is_made_safe_and_restarted(unplug):
+def test_device_unplugged_under_the_service_is_made_safe_and_restarted(unplug, supervised):
     session = GuidanceSession(Settings().guidance, sim=True)
-    log_stream = io.StringIO()
-    settings = ServiceSettings(supervise_period_s=0.01, restart_backoff_initial_s=0.05,
-                               restart_backoff_max_s=0.2, stop_timeout_s=10.0)
-    service = Service([session], settings, StructuredLog(log_stream), Notifier(environ={}))
-    result = {}
-    runner = threading.Thread(target=lambda: result.setdefault("code", service.run()))
-    runner.start()
-    try:
-        deadline = time.monotonic() + 30
-        while not (session.world is not None and session.world.joystick_device.playing):
-            assert time.monotonic() < deadline, "no wall ever played"
-            time.sleep(0.01)
+    with supervised(session) as run:
+        run.wait_for(lambda: session.world is not None and session.world.joystick_device.playing,
+                     30, "a wall playing")
         first_world = session.world
-        unplugged_at = time.monotonic()
         walls_must_stop = unplug(first_world)
-        while (walls_must_stop and first_world.joystick_device.playing) \
-                or "event=session_fault" not in log_stream.getvalue():
-            assert time.monotonic() - unplugged_at < SAFE_WITHIN_S, log_stream.getvalue()[-1500:]
-            time.sleep(0.005)
+        run.wait_for(lambda: not (walls_must_stop and first_world.joystick_device.playing)
+                     and "event=session_fault" in run.log, SAFE_WITHIN_S, "safe and reported")
         # restarted on a fresh world, and walls play again
-        while not (session.world is not None and session.world is not first_world
-                   and session.world.joystick_device.playing):
-            assert time.monotonic() < deadline + 30, log_stream.getvalue()[-1500:]
-            time.sleep(0.01)
-    finally:
-        service.request_stop("test done")
-        runner.join(timeout=30)
-    log = log_stream.getvalue()
-    assert result.get("code") == 0, log[-1500:]
-    assert "kind=device_lost" in log and "restart" in log
-    assert not runner.is_alive()
+        run.wait_for(lambda: session.world is not None and session.world is not first_world
+                     and session.world.joystick_device.playing, 30, "walls after the restart")
+    assert run.result.get("code") == 0, run.log[-1500:]
+    assert "kind=device_lost" in run.log and "restart" in run.log
     alive = [t.name for t in threading.enumerate() if t is not threading.current_thread()
              and not t.daemon]
     assert alive == [], alive

@@ -1,0 +1,58 @@
+"""Fixtures shared across the test tree."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import pytest
+
+
+@dataclass
+class Supervised:
+    """A session running under the real service supervisor (in a thread), for fault tests."""
+
+    service: object
+    log_stream: io.StringIO
+    result: dict = field(default_factory=dict)
+
+    @property
+    def log(self) -> str:
+        return self.log_stream.getvalue()
+
+    def wait_for(self, condition: Callable[[], object], timeout_s: float, what: str,
+                 poll_s: float = 0.005) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            assert time.monotonic() < deadline, f"{what} within {timeout_s} s:\n{self.log[-2000:]}"
+            time.sleep(poll_s)
+
+
+@pytest.fixture
+def supervised() -> Callable[..., contextlib.AbstractContextManager[Supervised]]:
+    """`with supervised(session) as run:` runs the session under `Service` with fast restarts;
+    on exit the service is stopped and joined, and its exit code is in `run.result["code"]`."""
+    from telehaptic.config import ServiceSettings
+    from telehaptic.service import Notifier, Service, StructuredLog
+
+    @contextlib.contextmanager
+    def run(session) -> Iterator[Supervised]:
+        log_stream = io.StringIO()
+        settings = ServiceSettings(supervise_period_s=0.01, restart_backoff_initial_s=0.05,
+                                   restart_backoff_max_s=0.2, stop_timeout_s=10.0)
+        service = Service([session], settings, StructuredLog(log_stream), Notifier(environ={}))
+        handle = Supervised(service, log_stream)
+        runner = threading.Thread(target=lambda: handle.result.setdefault("code", service.run()))
+        runner.start()
+        try:
+            yield handle
+        finally:
+            service.request_stop("test done")
+            runner.join(timeout=30)
+            assert not runner.is_alive(), "the service did not stop"
+
+    return run
