@@ -21,18 +21,15 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["FalconMaster", "GraspSession", "HandSlave", "ScriptedGrasp", "parse_address"]
+from telehaptic.config import parse_address
+
+__all__ = ["FalconMaster", "GraspSession", "HandSlave", "ScriptedGrasp"]
 
 FALCON_BUTTONS = {"none": 0, "plus": 0x1, "forward": 0x2, "centre": 0x4, "minus": 0x8}
 # Default grip-button toggles (falcon_loop.hpp): minus -> F1, centre -> F2, plus -> F3.
 SELECT_FINGERS = (0x8, 0x4, 0x1)
 WORKSPACE_CENTRE_M = (0.0, 0.0, 0.11)
 SIM_PRE_SHAPE_RAD = 0.1
-
-
-def parse_address(text: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    return host, int(port)
 
 
 def _read_key(path: str) -> bytes | None:
@@ -45,8 +42,8 @@ def _read_key(path: str) -> bytes | None:
 class FalconMaster:
     """The master side: Falcon loop + grasp-feedback law + link hook."""
 
-    def __init__(self, settings, *, sim: bool, local_address: str | None = None,
-                 peer_address: str | None = None, over_pty: bool = False) -> None:
+    def __init__(self, settings, *, sim: bool, local: tuple[str, int] | None = None,
+                 peer: tuple[str, int] | None = None, over_pty: bool = False) -> None:
         from telehaptic.core import (
             FalconLoop,
             ForceLawConfig,
@@ -56,8 +53,8 @@ class FalconMaster:
         )
 
         self.settings = settings
-        local_host, local_port = parse_address(local_address or settings.local_address)
-        peer_host, peer_port = parse_address(peer_address or settings.peer_address)
+        local_host, local_port = local or parse_address(settings.local_address)
+        peer_host, peer_port = peer or parse_address(settings.peer_address)
         if settings.mapping == "constant":
             k_p_min = k_p_max = settings.k_p_constant
         else:
@@ -149,7 +146,7 @@ class HandSlave:
     """The slave side: BarrettHand + GraspSlave on a thread."""
 
     def __init__(self, settings, *, sim: bool, master_settings=None,
-                 object_name: str | None = "sponge", local_address: str | None = None) -> None:
+                 object_name: str | None = "sponge", local: tuple[str, int] | None = None) -> None:
         from telehaptic.core import LinkEndpoint
         from telehaptic.drivers import barretthand
         from telehaptic.grasp.pre_estimation import PreEstimationSettings
@@ -165,7 +162,7 @@ class HandSlave:
             estimate_exponent=pre.estimate_exponent, initial_exponent=pre.fixed_n,
             forgetting=pre.forgetting_factor, k_e=settings.k_e, k_p_range=k_p_range,
         )
-        local_host, local_port = parse_address(local_address or settings.local_address)
+        local_host, local_port = local or parse_address(settings.local_address)
         peer_host, peer_port = parse_address(settings.peer_address)
         timeout_s = master_settings.link_timeout_s if master_settings is not None else 0.1
         self.endpoint = LinkEndpoint("slave", local_host=local_host, local_port=local_port,
@@ -307,17 +304,17 @@ class GraspSession:
         self._done.clear()
         self._results.clear()
         self._error = None
-        local = "127.0.0.1:0" if self.ephemeral_ports else None
+        local = ("127.0.0.1", 0) if self.ephemeral_ports else None
         if self.sim or slave_settings.enabled:
             self.slave = HandSlave(slave_settings, sim=self.sim,
                                    master_settings=master_settings,
                                    object_name=self.objects[0] if self.objects else None,
-                                   local_address=local)
+                                   local=local)
         if self.sim or master_settings.enabled:
-            peer = (f"127.0.0.1:{self.slave.endpoint.local_port}"
+            peer = (("127.0.0.1", self.slave.endpoint.local_port)
                     if self.ephemeral_ports and self.slave is not None else None)
-            self.master = FalconMaster(master_settings, sim=self.sim, local_address=local,
-                                       peer_address=peer, over_pty=self.falcon_over_pty)
+            self.master = FalconMaster(master_settings, sim=self.sim, local=local, peer=peer,
+                                       over_pty=self.falcon_over_pty)
             if self.ephemeral_ports and self.slave is not None:
                 self.slave.endpoint.set_peer("127.0.0.1", self.master.link.local_port)
             self.master.start()

@@ -25,6 +25,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from telehaptic.core import LinkPhase, SlaveFeedback
 from telehaptic.grasp.pre_estimation import (
     PreEstimationResult,
     PreEstimationSettings,
@@ -56,7 +57,6 @@ class GraspRecord:
     estimate: PreEstimationResult | None = None
     start_positions_rad: dict[int, float] = field(default_factory=dict)
     peak_closing_speed_rad_s: float = 0.0  # fastest measured finger closing speed
-    peak_command_rad_s: float = 0.0  # largest commanded closing velocity
     peak_force_n: float = 0.0
     stops: int = 0  # times the hand was stopped (link loss or dead-man released)
     cycles: int = 0
@@ -259,14 +259,10 @@ class GraspSlave:
                 speed = max(((new_angles.get(f) or 0.0) - (old_angles.get(f) or 0.0))
                             / (new_time_s - old_time_s) for f in FINGERS)
                 record.peak_closing_speed_rad_s = max(record.peak_closing_speed_rad_s, speed)
-        record.peak_command_rad_s = max(record.peak_command_rad_s,
-                                        max(velocities[f] for f in FINGERS))
         record.peak_force_n = max(record.peak_force_n, feedback.averaged_force_n)
         return velocities
 
     def _send_feedback(self, feedback) -> None:
-        from telehaptic.core import LinkPhase, SlaveFeedback
-
         message = SlaveFeedback()
         flags = 0x01 | 0x02  # ready, RealTime
         if self.endpoint.link_ok():

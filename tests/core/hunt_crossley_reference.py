@@ -1,6 +1,7 @@
 """A pure numpy reference of the two Hunt-Crossley estimators, written from the header's
-description (cpp/include/telehaptic/hunt_crossley.hpp). The tests compare the C++ core with it
-sample by sample; tools/bench/estimator_bench.py measures the C++ speed against it."""
+description (cpp/include/telehaptic/hunt_crossley.hpp), and the pre-contact recording both use.
+The tests compare the C++ core with it sample by sample; tools/bench/estimator_bench.py measures
+the C++ speed against it."""
 
 from __future__ import annotations
 
@@ -79,3 +80,12 @@ def reference_estimated_exponent(x, xdot, force, n0, beta=1.0, eps=1e-6, fmin=1e
         else:
             history.append([0.0, 0.0, psi[1]])
     return np.array(history)
+
+
+def pre_contact(samples: int = 300, amplitude_m: float = 0.004) -> tuple[np.ndarray, np.ndarray]:
+    """Press in and out at two frequencies, so that x^n and x^n xdot are not collinear."""
+    t = np.arange(samples) * 0.01  # the seed's 10 ms step
+    w1, w2 = 2 * np.pi, 2 * np.pi * 2.7
+    x = amplitude_m * ((1 - np.cos(w1 * t)) / 2 + 0.3 * (1 - np.cos(w2 * t)) / 2)
+    xdot = amplitude_m * (w1 * np.sin(w1 * t) / 2 + 0.3 * w2 * np.sin(w2 * t) / 2)
+    return x, xdot

@@ -6,13 +6,15 @@ import threading
 
 import numpy as np
 import pytest
-from hunt_crossley_reference import reference_estimated_exponent, reference_fixed_exponent
+from hunt_crossley_reference import (
+    pre_contact,
+    reference_estimated_exponent,
+    reference_fixed_exponent,
+)
 from scipy.optimize import least_squares
 from telehaptic._core import hunt_crossley_force
 
 from telehaptic.core import HuntCrossleyEstimator, MultiFingerEstimator, motion_mapping_gain
-
-DT_S = 0.01  # the seed's 10 ms step
 
 # (name, k N/m^n, lambda N s/m^(n+1), n): stiffness over two orders of magnitude, as in seed 001.
 OBJECTS = [
@@ -22,15 +24,6 @@ OBJECTS = [
     ("rubber", 1.8e6, 5.0e4, 2.0),
     ("kelvin-voigt-like", 5.0e3, 1.0e3, 1.0),
 ]
-
-
-def pre_contact(samples: int = 300, amplitude_m: float = 0.004) -> tuple[np.ndarray, np.ndarray]:
-    """Press in and out at two frequencies, so that x^n and x^n xdot are not collinear."""
-    t = np.arange(samples) * DT_S
-    w1, w2 = 2 * np.pi, 2 * np.pi * 2.7
-    x = amplitude_m * ((1 - np.cos(w1 * t)) / 2 + 0.3 * (1 - np.cos(w2 * t)) / 2)
-    xdot = amplitude_m * (w1 * np.sin(w1 * t) / 2 + 0.3 * w2 * np.sin(w2 * t) / 2)
-    return x, xdot
 
 
 def model_force(x, xdot, k, lam, n):

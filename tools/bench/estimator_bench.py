@@ -23,6 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "core"))
 from hunt_crossley_reference import (
+    pre_contact,
     reference_estimated_exponent,
     reference_fixed_exponent,
 )
@@ -31,10 +32,7 @@ from telehaptic.core import HuntCrossleyEstimator
 
 
 def recording(samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    t = np.arange(samples) * 0.01
-    w1, w2 = 2 * np.pi, 2 * np.pi * 2.7
-    x = 0.004 * ((1 - np.cos(w1 * t)) / 2 + 0.3 * (1 - np.cos(w2 * t)) / 2)
-    xdot = 0.004 * (w1 * np.sin(w1 * t) / 2 + 0.3 * w2 * np.sin(w2 * t) / 2)
+    x, xdot = pre_contact(samples)
     force = 2e4 * x**1.5 + 2e3 * x**1.5 * xdot
     return x, xdot, force
 
