@@ -396,9 +396,11 @@ class GraspSession:
                     "rtt_p99_ms": stats["rtt"]["p99_s"] * 1e3, "lost": stats["lost"],
                     "dropped": stats["dropped"]}
             loop = self.master.loop.stats()
-            master_loop = {"period_p99_us": loop["period"]["p99_s"] * 1e6,
+            master_loop = {"period_p50_us": loop["period"]["p50_s"] * 1e6,
+                           "period_p99_us": loop["period"]["p99_s"] * 1e6,
                            "lateness_p99_us": loop["lateness"]["p99_s"] * 1e6,
-                           "overruns": loop["overruns"], "ticks": loop["ticks"]}
+                           "overruns": loop["overruns"], "ticks": loop["ticks"],
+                           "skipped_ticks": loop["skipped_ticks"]}
         return {"objects": list(self._results), "link": link, "master_loop": master_loop}
 
     # ---- recording ------------------------------------------------------------------------

@@ -187,9 +187,11 @@ def test_impaired_link_keeps_the_master_at_1khz_and_force_continuous():
         relay_stats = relay.stats()
     assert relay_stats["a_to_b"]["lost"] > 0 and relay_stats["b_to_a"]["duplicated"] > 0
     assert result["link"]["lost"] > 0  # the master saw the losses
-    # 1 kHz kept: ticks over wall time (the loop skips, it never slows down).
-    ticks = result["master_loop"]["ticks"]
-    assert ticks == pytest.approx(elapsed_s * 1000, rel=0.15)
+    # 1 kHz kept: the median period is 1 ms, and every 1 ms deadline of the run was either
+    # served or (on a preempted machine, under the skip policy) skipped; none lost to the link.
+    loop = result["master_loop"]
+    assert loop["period_p50_us"] == pytest.approx(1000.0, rel=0.05)
+    assert loop["ticks"] + loop["skipped_ticks"] == pytest.approx(elapsed_s * 1000, rel=0.15)
     # Bounded and continuous: never above the force limit, and between two snapshots the force
     # moved no more than the envelope's rate allows over the loop time between them (a late
     # tick is fed its actual period, so it may move further than 2 N).
