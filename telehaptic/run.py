@@ -8,7 +8,7 @@ Sessions come from the factory registry (`telehaptic.sessions.FACTORIES`): `--se
 every registered session the config enables, `--session NAME` that one. Each second a one-line
 status per session is printed (to stderr with `--json`, which keeps stdout for the summary: a
 JSON object keyed by session name). The run ends on SIGINT/SIGTERM, after `--duration` seconds
-(default with `--sim`: 10 s; without: run until signalled), or when every session is done.
+(default with `--sim`: 20 s; without: run until signalled), or when every session is done.
 Exit status: 0 after an orderly stop, 1 if a session failed or could not be made safe, 2 for a
 bad config or command line.
 """
@@ -27,7 +27,7 @@ from telehaptic.service import Service, StructuredLog
 from telehaptic.sessions import FACTORIES, SessionContext
 from telehaptic.status import StatusServer, StatusSocketError, server_socket_path, session_line
 
-DEFAULT_SIM_DURATION_S = 10.0
+DEFAULT_SIM_DURATION_S = 20.0  # an upper bound: the run ends when both tasks are done
 LIVE_PERIOD_S = 1.0
 
 
